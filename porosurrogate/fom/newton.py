@@ -1,0 +1,127 @@
+"""Newton's method with backtracking line search on the free DOFs of a ``Problem``.
+
+Convergence: ||r_free||_2 <= max(rtol * ||r_ref||_2, atol), where r_ref is
+the residual of the first iterate (or a user-given reference, e.g. the
+external load), or a full Newton correction below xtol * ||x||_inf (the
+residual is then at round-off level), or a line search that cannot reduce a
+residual already below ``stagnation * ||r_ref||`` (round-off floor).  The merit function of the line search is ||r_free||_2; the
+step is halved until the merit decreases (at most ``max_halvings`` times).
+An optional ``step_limit(x, dx) -> factor in (0, 1]`` caps the full step
+(the bearing uses it to limit gap changes near contact).
+
+``increment`` (full length, non-zero only on fixed DOFs) is a change of the
+prescribed values applied by the consistent linear predictor
+x <- x + d, x_f <- x_f - K_ff^-1 (r_f(x) + K_fd d), with K_fd d from a
+directional difference of the residual: large prescribed steps then do not
+distort the elements next to the constrained boundary.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+class ConvergenceError(RuntimeError):
+    """Newton did not converge; ``history`` holds the residual norms."""
+
+    def __init__(self, message: str, history: list[float]):
+        super().__init__(message)
+        self.history = history
+
+
+@dataclass
+class NewtonStats:
+    iterations: int = 0
+    factorizations: int = 0
+    history: list = field(default_factory=list)
+    assembly_seconds: float = 0.0
+    solve_seconds: float = 0.0
+
+    def add(self, other: "NewtonStats"):
+        self.iterations += other.iterations
+        self.factorizations += other.factorizations
+        self.assembly_seconds += other.assembly_seconds
+        self.solve_seconds += other.solve_seconds
+
+
+def newton(problem, x0: np.ndarray, solver, rtol: float = 1e-9, atol: float = 1e-14, max_iter: int = 25,
+           r_ref: float | None = None, xtol: float = 1e-11, stagnation: float = 1e-6, increment=None, step_limit=None, max_halvings: int = 8, label: str = "") -> tuple:
+    """Solve problem.evaluate(x) = 0 on free DOFs from x0 (fixed DOFs kept).
+
+    Returns (x, NewtonStats).  Raises ConvergenceError naming ``label``.
+    """
+    stats = NewtonStats()
+    free = problem.free
+    x = x0.copy()
+    ref_predictor = 0.0
+    if increment is not None:
+        t0 = time.perf_counter()
+        r, A = problem.evaluate(x)
+        eps = 1e-7
+        r_eps = problem.residual(x + eps * increment)
+        stats.assembly_seconds += time.perf_counter() - t0
+        t0 = time.perf_counter()
+        solver.factorize(A)
+        rhs = -(r + (r_eps - r) / eps)[free]
+        ref_predictor = float(np.linalg.norm(rhs))
+        dx_free = solver.solve(rhs)
+        stats.solve_seconds += time.perf_counter() - t0
+        stats.factorizations += 1
+        x = x + increment
+        x[free] += dx_free
+    t0 = time.perf_counter()
+    r, A = problem.evaluate(x)
+    stats.assembly_seconds += time.perf_counter() - t0
+    norm = float(np.linalg.norm(r[free]))
+    if not np.isfinite(norm):
+        raise ConvergenceError(f"{label}: residual is not finite at the initial guess", [norm])
+    ref = max(norm, ref_predictor) if r_ref is None else r_ref
+    tol = max(rtol * ref, atol)
+    stats.history.append(norm)
+    while norm > tol:
+        if stats.iterations >= max_iter:
+            raise ConvergenceError(
+                f"{label}: Newton did not converge in {max_iter} iterations "
+                f"(residual {norm:.3e}, tolerance {tol:.3e}; history "
+                + ", ".join(f"{h:.2e}" for h in stats.history) + ")",
+                stats.history,
+            )
+        t0 = time.perf_counter()
+        solver.factorize(A)
+        dx_free = solver.solve(-r[free])
+        stats.solve_seconds += time.perf_counter() - t0
+        stats.factorizations += 1
+        if not np.all(np.isfinite(dx_free)):
+            raise ConvergenceError(f"{label}: linear solve produced non-finite values", stats.history)
+        dx = np.zeros_like(x)
+        dx[free] = dx_free
+        small_step = np.abs(dx_free).max() <= xtol * max(np.abs(x).max(), 1e-300)
+        step = 1.0 if step_limit is None else float(step_limit(x, dx))
+        for _ in range(max_halvings + 1):
+            xt = x + step * dx
+            t0 = time.perf_counter()
+            rt, At = problem.evaluate(xt)
+            stats.assembly_seconds += time.perf_counter() - t0
+            nt = float(np.linalg.norm(rt[free]))
+            if np.isfinite(nt) and (nt < norm or nt <= tol or small_step):
+                break
+            if norm <= stagnation * ref:
+                break  # round-off floor reached: keep x
+            step *= 0.5
+        else:
+            raise ConvergenceError(
+                f"{label}: line search failed after {max_halvings} halvings (residual {norm:.3e}; history "
+                + ", ".join(f"{h:.2e}" for h in stats.history) + ")",
+                stats.history,
+            )
+        stats.iterations += 1
+        if not (nt < norm or nt <= tol or small_step):
+            break  # stagnated at the round-off floor
+        x, r, A, norm = xt, rt, At, nt
+        stats.history.append(norm)
+        if small_step:
+            break
+    return x, stats
