@@ -19,13 +19,15 @@ def graded_points(n: int, ratio: float) -> np.ndarray:
     return np.concatenate([[0.0], np.cumsum(h) / h.sum()])
 
 
-def cube_mesh(level: str = "default") -> MeshTet:
+def cube_mesh(level="default") -> MeshTet:
     """Unit cube of tetrahedra, graded toward the drained top (z = 1).
+
+    ``level`` is a name of ``CUBE_LEVELS`` or a tuple (n_xy, n_z, ratio).
 
     The confined-compression solution depends on z only, so one or two cells
     across suffice; boundaries: bottom, top, sides (x=0, x=1, y=0, y=1).
     """
-    n_xy, n_z, ratio = CUBE_LEVELS[level]
+    n_xy, n_z, ratio = CUBE_LEVELS[level] if isinstance(level, str) else level
     xy = np.linspace(0.0, 1.0, n_xy + 1)
     z = graded_points(n_z, ratio)
     m = MeshTet.init_tensor(xy, xy, z)

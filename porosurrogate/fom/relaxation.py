@@ -44,7 +44,7 @@ class RelaxationConfig:
     rate: float = 0.25e-6
     t_end: float = 7000.0
     steps: int = 120
-    mesh: str = "default"
+    mesh: str | tuple = "default"  # a level name, or (n_xy, n_z, grading ratio)
     height: float = 1e-3
     solver: str = "auto"
     scheme: str = "bdf2"
@@ -60,7 +60,8 @@ class RelaxationConfig:
         _check("height", self.height, 0.0, None, unit="m")
         if int(self.steps) != self.steps or self.steps < 4:
             raise ParameterError(f"steps = {self.steps} is out of range: allowed integers >= 4")
-        check_mesh_level(self.mesh)
+        if isinstance(self.mesh, str):
+            check_mesh_level(self.mesh)
         if self.test == "displacement":
             _check("t_end", self.t_end, self.ramp_time, None, unit=f"s (must exceed the ramp time {self.ramp_time:g} s)")
         else:
@@ -161,9 +162,9 @@ class ConfinedCompression:
         sc = self.scales
         u, p = self.space.split(x)
         fb = self._fb2["top"]
-        settle = -(fb.interpolate(u[:, 2]).value * fb.dx).sum() / fb.dx.sum()
+        settle = -(np.asarray(fb.interpolate(u[:, 2])) * fb.dx).sum() / fb.dx.sum()
         fb1 = self._fb1_bottom
-        pb = (fb1.interpolate(p).value * fb1.dx).sum() / fb1.dx.sum()
+        pb = (np.asarray(fb1.interpolate(p)) * fb1.dx).sum() / fb1.dx.sum()
         internal = residual + external
         return {
             "top_displacement": settle * sc.length,
@@ -238,3 +239,62 @@ def run_relaxation(cfg: RelaxationConfig, progress: bool = True) -> RelaxationRe
         solver.name, extra={"consolidation_time": cfg.height**2 / consolidation_coefficient(
             mat.mobility, mat.aggregate_modulus, mat.alpha, mat.storage)},
     )
+
+
+def relaxation_time(result: RelaxationResult, fraction: float = 0.9) -> float:
+    """Time [s] to ``fraction`` relaxation.
+
+    Load test: the bottom pressure has fallen to (1 - fraction) of its
+    undrained value.  Displacement test: after the ramp, the top reaction has
+    relaxed by ``fraction`` of its drop from the peak to the final value.
+    Linear interpolation in log time between output times.
+    """
+    h = result.history
+    t = h["time"]
+    if result.config.test == "load":
+        y = h["bottom_pressure"] / h["bottom_pressure"][0]
+        target, start = 1.0 - fraction, 0
+    else:
+        r = h["top_reaction"]
+        start = int(np.argmax(r))
+        y = (r - r[-1]) / (r[start] - r[-1])
+        target = 1.0 - fraction
+    idx = np.flatnonzero(y[start:] <= target)
+    if idx.size == 0:
+        raise ParameterError(
+            f"t_end = {t[-1]:g} s is too short to reach {100 * fraction:g}% relaxation: allowed a longer t_end"
+        )
+    i = start + idx[0]
+    if i == 0:
+        return float(t[0])
+    t0, t1 = max(t[i - 1], 1e-300), t[i]
+    s = (y[i - 1] - target) / (y[i - 1] - y[i])
+    return float(np.exp(np.log(t0) + s * (np.log(t1) - np.log(t0))))
+
+
+@dataclass
+class RelaxationSweep:
+    kappas: np.ndarray
+    results: list
+    t90: np.ndarray
+
+    def to_json(self) -> dict:
+        return {
+            "kappa": self.kappas.tolist(),
+            "t90": self.t90.tolist(),
+            "runs": [r.to_json() for r in self.results],
+        }
+
+
+def relaxation_sweep(material: Material, kappas, t_end_factor: float = 3.0, progress: bool = True,
+                     **config) -> RelaxationSweep:
+    """Run the same test for each permeability; t_end = t_end_factor * H^2/c (+ ramp)."""
+    results = []
+    for kappa in tqdm(list(kappas), desc="permeability sweep", disable=not progress):
+        mat = material.replace(kappa=float(kappa))
+        height = config.get("height", 1e-3)
+        t_c = height**2 / consolidation_coefficient(mat.mobility, mat.aggregate_modulus, mat.alpha, mat.storage)
+        probe = RelaxationConfig(mat, t_end=1e300, **config)
+        t_end = t_end_factor * t_c + (probe.ramp_time if probe.test == "displacement" else 0.0)
+        results.append(run_relaxation(RelaxationConfig(mat, t_end=t_end, **config), progress=False))
+    return RelaxationSweep(np.asarray(kappas, float), results, np.array([relaxation_time(r) for r in results]))

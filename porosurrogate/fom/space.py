@@ -49,10 +49,10 @@ class MixedSpace:
         self.cell_dofs = np.ascontiguousarray(np.hstack([udofs, pdofs]).astype(np.int64))
 
         self.dN2 = np.ascontiguousarray(np.stack([b2.basis[a][0].grad for a in range(10)]).transpose(2, 3, 0, 1))
-        self.N1 = np.ascontiguousarray(np.stack([b1.basis[c][0].value for c in range(4)]).transpose(1, 2, 0))
+        self.N1 = np.ascontiguousarray(np.stack([np.asarray(b1.basis[c][0]) for c in range(4)]).transpose(1, 2, 0))
         self.dN1 = np.ascontiguousarray(np.stack([b1.basis[c][0].grad for c in range(4)]).transpose(2, 3, 0, 1))
         self.dx = np.ascontiguousarray(b2.dx)
-        self.xq = np.ascontiguousarray(b2.global_coordinates().value.transpose(1, 2, 0))
+        self.xq = np.ascontiguousarray(np.asarray(b2.global_coordinates()).transpose(1, 2, 0))
         self.hess2 = _fit_hessians(self.xq, self.dN2)
 
     @property

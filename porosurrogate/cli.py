@@ -1,0 +1,57 @@
+"""The ``porosurrogate`` command: argparse subcommands, one module each in ``commands/``.
+
+Each command module defines ``NAME``, ``HELP``, ``add_arguments(parser)`` and
+``run(args) -> int``.  A ``ParameterError`` becomes a one-line message on
+standard error and exit status 2; a solver failure exits with status 1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from .params import ParameterError
+
+COMMANDS = ["relax", "relax_sweep", "bearing", "sweep", "generate", "dataset"]
+
+
+def _modules():
+    for name in COMMANDS:
+        try:
+            yield importlib.import_module(f".commands.{name}", __package__)
+        except ModuleNotFoundError as exc:  # a command whose module is not installed yet
+            if exc.name != f"{__package__}.commands.{name}":
+                raise
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, exit status 2 (argparse's convention)
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="porosurrogate", description=__doc__.splitlines()[0])
+    from . import __version__
+
+    parser.add_argument("--version", action="version", version=f"porosurrogate {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub.required = True
+    for mod in _modules():
+        p = sub.add_parser(mod.NAME, help=mod.HELP, description=mod.HELP)
+        mod.add_arguments(p)
+        p.set_defaults(_run=mod.run)
+    return parser
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args._run(args) or 0)
+    except ParameterError as exc:
+        print(f"porosurrogate {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Subcommands of the ``porosurrogate`` command line (see ``porosurrogate.cli``)."""

@@ -1,0 +1,73 @@
+"""Helpers shared by the subcommands: JSON output, atomic writes, common options."""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import tempfile
+
+import numpy as np
+
+
+def atomic_write(path: str, write) -> None:
+    """Call ``write(tmp_path)`` then rename onto ``path``: never leaves a partial file."""
+    directory = os.path.dirname(os.path.abspath(path)) or "."
+    os.makedirs(directory, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=os.path.splitext(path)[1], dir=directory)
+    os.close(fd)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+        raise
+
+
+def _default(o):
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, np.generic):
+        return o.item()
+    raise TypeError(f"cannot serialise {type(o).__name__}")
+
+
+def write_json(path: str, data: dict) -> None:
+    """Write ``data`` as JSON to ``path``, or to standard output for ``-``."""
+    text = json.dumps(data, indent=1, default=_default)
+    if path == "-":
+        sys.stdout.write(text + "\n")
+        return
+
+    def w(tmp):
+        with open(tmp, "w") as fh:
+            fh.write(text + "\n")
+
+    atomic_write(path, w)
+
+
+def add_common_output(parser, plot=True):
+    parser.add_argument("--json", metavar="PATH", help="write the result as JSON (SI units); '-' for standard output")
+    if plot:
+        parser.add_argument("--plot", metavar="PATH", help="write a PNG figure")
+    parser.add_argument("--quiet", action="store_true", help="no progress bars or summary")
+
+
+def add_param_option(parser):
+    parser.add_argument(
+        "--param", action="append", metavar="NAME=VALUE", default=[],
+        help="override a material parameter by field name (shear_modulus, bulk_modulus, alpha, chi, "
+             "porosity, viscosity, kappa), SI units; repeatable",
+    )
+
+
+def add_solver_option(parser):
+    parser.add_argument("--solver", default="auto", choices=["auto", "pardiso", "mumps", "superlu"],
+                        help="sparse direct solver (default: auto = PARDISO if installed, else SuperLU)")
+
+
+def report(args, text: str) -> None:
+    """Human summary on standard error unless --quiet or JSON goes to standard output."""
+    if not args.quiet:
+        print(text, file=sys.stderr if args.json == "-" else sys.stdout)

@@ -1,0 +1,65 @@
+"""The relax and relax-sweep commands, as a user runs them."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from porosurrogate.cli import main
+
+
+def run_cli(*args):
+    return subprocess.run([sys.executable, "-m", "porosurrogate.cli", *args], capture_output=True, text=True)
+
+
+def test_relax_json_to_stdout_is_pure_json_and_si():
+    out = run_cli("relax", "--test", "load", "--mesh", "coarse", "--steps", "20", "--t-end", "3000", "--json", "-")
+    assert out.returncode == 0, out.stderr
+    data = json.loads(out.stdout)
+    for key in ("time", "top_displacement", "bottom_pressure", "top_solid_stress", "bottom_solid_stress",
+                "top_reaction", "dofs", "wall_time", "params"):
+        assert key in data
+    assert len(data["time"]) == 21 and data["params"]["kappa"] == 5e-19
+    # 10 kPa on 1 mm^2: the top reaction is the applied 0.01 N (compression positive)
+    assert data["top_reaction"][-1] == pytest.approx(0.01, rel=1e-6)
+    assert data["top_displacement"][-1] > 0 and data["bottom_pressure"][0] > 9e3
+
+
+@pytest.mark.parametrize("args,fragment", [
+    (["--kappa", "-1"], "kappa = -1"),
+    (["--kappa", "nan"], "kappa = nan"),
+    (["--param", "alpha=2"], "alpha = 2"),
+    (["--param", "color=2"], "unknown parameter 'color'"),
+    (["--mesh", "huge"], "invalid choice"),
+    (["--steps", "1"], "steps = 1"),
+    (["--preset", "steel"], "preset = 'steel' is unknown"),
+])
+def test_bad_input_is_one_line_and_exit_status_2(args, fragment):
+    out = run_cli("relax", *args)
+    assert out.returncode == 2
+    err = out.stderr.strip()
+    assert fragment in err and len(err.splitlines()) == 1
+
+
+def test_plot_and_json_files_written(tmp_path, capsys):
+    png, js = tmp_path / "fig.png", tmp_path / "out.json"
+    assert main(["relax", "--mesh", "coarse", "--steps", "12", "--quiet", "--plot", str(png), "--json", str(js)]) == 0
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert json.loads(js.read_text())["test"] == "displacement"
+    assert list(tmp_path.iterdir()) == sorted(tmp_path.iterdir()) and len(list(tmp_path.iterdir())) == 2
+
+
+def test_relax_sweep_reports_t90(tmp_path):
+    js = tmp_path / "sweep.json"
+    assert main(["relax-sweep", "--n", "3", "--mesh", "coarse", "--steps", "30", "--quiet",
+                 "--json", str(js), "--plot", str(tmp_path / "s.png")]) == 0
+    data = json.loads(js.read_text())
+    k, t90 = data["kappa"], data["t90"]
+    assert len(k) == 3 and all(t90[i] > t90[i + 1] for i in range(2))
+    assert (tmp_path / "s.png").stat().st_size > 1000
+
+
+def test_help_lists_subcommands():
+    out = run_cli("--help")
+    assert out.returncode == 0 and "relax" in out.stdout and "relax-sweep" in out.stdout
