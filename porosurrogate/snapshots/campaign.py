@@ -1,0 +1,258 @@
+"""Campaign runner: continuation chains of full-order solves on a local process pool,
+dask.distributed, or serially in this process.
+
+One task per chain (``design.chains``): a worker solves the chain's samples in
+order, seeding each from the last converged state, and writes every finished
+sample atomically into the run folder (``store.write_sample``) before starting
+the next.  A failed sample (any exception from the model: ``ConvergenceError``,
+``ParameterError``, ...) is recorded with status "failed" and its message, and
+the chain goes on from the last converged state.  ``resume=True`` skips
+samples whose record is already in the run folder and reuses their stored
+state as a seed, so a resumed campaign computes exactly what an uninterrupted
+one computes.
+
+Executors: ``"pool"`` (``concurrent.futures.ProcessPoolExecutor``, spawn start
+method), ``"dask"`` (a ``distributed.LocalCluster`` of ``workers`` processes, or
+the scheduler at ``scheduler``), ``"serial"``.  Workers run with one BLAS/OpenMP
+thread each.  With a remote scheduler the run folder must be on a file system
+that the client and every worker share (workers write the sample files).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import os
+import sys
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..params import ParameterError
+from . import store
+from .design import Design, chains as make_chains
+
+THREAD_VARS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMBA_NUM_THREADS",
+               "VECLIB_MAXIMUM_THREADS", "NUMEXPR_NUM_THREADS")
+EXECUTORS = ("serial", "pool", "dask")
+
+
+@contextlib.contextmanager
+def single_thread_environment():
+    """Set the BLAS/OpenMP thread variables to 1 (inherited by spawned workers); restore after."""
+    old = {k: os.environ.get(k) for k in THREAD_VARS}
+    os.environ.update({k: "1" for k in THREAD_VARS})
+    try:
+        yield
+    finally:
+        for k, v in old.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+def _limit_threads():
+    """Inside a worker: one thread for the BLAS/OpenMP libraries already loaded, and the
+    environment for those loaded later (MKL through pypardiso)."""
+    os.environ.update({k: "1" for k in THREAD_VARS})
+    try:
+        from threadpoolctl import threadpool_limits
+
+        threadpool_limits(1)
+    except Exception:  # threadpoolctl is optional; the environment already says 1
+        pass
+
+
+def model_spec(model) -> dict:
+    return {"name": model.name, "options": {f.name: getattr(model, f.name) for f in dataclasses.fields(model)
+                                            if f.name != "name"}}
+
+
+def solve_record(model, point: dict, initial) -> tuple[dict, object]:
+    """One solve turned into a sample record (status ok/failed); returns (record, state or None)."""
+    t0 = time.perf_counter()
+    try:
+        res = model.solve(point, initial)
+    except Exception as exc:  # recorded, the campaign goes on
+        msg = " ".join(f"{type(exc).__name__}: {exc}".split())
+        return {"status": "failed", "message": msg, "qoi": {}, "newton_iterations": -1,
+                "wall_time": time.perf_counter() - t0}, None
+    stats = res.stats if isinstance(res.stats, dict) else vars(res.stats)
+    iters = stats.get("newton_iterations", stats.get("iterations", -1))
+    rec = {"status": "ok", "message": "", "qoi": {k: float(v) for k, v in res.qoi.items()},
+           "newton_iterations": int(iters), "wall_time": time.perf_counter() - t0,
+           "x": np.asarray(res.x, float)}
+    return rec, res
+
+
+def run_chain(model, run_dir: str, chain: list[int], points: list[dict], fields: bool) -> list[tuple[int, str]]:
+    """Solve one chain in order, writing each sample's record; returns [(index, status)].
+
+    Samples already recorded in ``run_dir`` are not solved again; an ok record's
+    stored state seeds the next sample exactly as in the run that wrote it."""
+    _limit_threads()
+    out = []
+    state, seed_index = None, -1
+    for index, point in zip(chain, points):
+        path = store.sample_path(run_dir, index)
+        if os.path.exists(path):
+            try:
+                rec = store.read_sample(path)
+            except ValueError:
+                rec = None
+            if rec is not None:
+                if rec["status"] == "ok" and rec["x"] is not None:
+                    state, seed_index = rec["x"], index
+                out.append((index, rec["status"]))
+                continue
+        rec, res = solve_record(model, point, state)
+        rec["seeded_from"] = seed_index if state is not None else -1
+        if res is not None:
+            if fields:
+                f = res.fields()
+                rec["u"], rec["p"] = f["u"], f["p"]
+            state, seed_index = rec["x"], index
+        store.write_sample(run_dir, index, rec)
+        out.append((index, rec["status"]))
+    return out
+
+
+@dataclass
+class CampaignReport:
+    samples: int
+    ok: int
+    failed: int
+    solved_now: int
+    wall_time: float
+    executor: str
+    workers: int
+    run_dir: str
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+def prepare_run_dir(run_dir: str, design: Design, model, fields: bool, chain_length: int, resume: bool) -> dict:
+    """Create the run folder, or check that it holds this campaign when resuming."""
+    info = {
+        "schema": store.SCHEMA, "schema_version": store.SCHEMA_VERSION,
+        "design": design.to_dict(), "fingerprint": design.fingerprint(),
+        "model": model_spec(model), "fields": bool(fields), "chain_length": int(chain_length),
+        "chains": make_chains(design, chain_length),
+    }
+    path = os.path.join(run_dir, store.CAMPAIGN_FILE)
+    if os.path.exists(path):
+        if not resume:
+            n = len(store.finished_samples(run_dir))
+            raise ParameterError(
+                f"run folder {run_dir!r} already holds a campaign ({n} finished samples): pass --resume "
+                f"to continue it, or choose another --run-dir")
+        old = store.read_campaign(run_dir)
+        for key in ("fingerprint", "model", "fields", "chain_length"):
+            if old.get(key) != info[key]:
+                raise ParameterError(
+                    f"run folder {run_dir!r} holds a different campaign ({key} = {old.get(key)!r}, "
+                    f"this one {info[key]!r}): resume with the same options or choose another --run-dir")
+        store.clean_run_dir(run_dir)
+        return old
+    if os.path.isdir(run_dir) and store.finished_samples(run_dir):
+        raise ParameterError(f"run folder {run_dir!r} has sample files but no {store.CAMPAIGN_FILE}: "
+                             f"choose another --run-dir")
+    store.write_campaign(run_dir, info)
+    return info
+
+
+def _client(workers: int, scheduler: str | None):
+    from distributed import Client, LocalCluster
+
+    if scheduler:
+        return Client(scheduler), None
+    import logging
+
+    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                           dashboard_address=None, silence_logs=logging.ERROR)
+    return Client(cluster), cluster
+
+
+def run_campaign(design: Design, model, run_dir: str, *, executor: str = "pool", workers: int = 1,
+                 scheduler: str | None = None, fields: bool = True, resume: bool = False,
+                 chain_length: int = 6, progress: bool = True) -> CampaignReport:
+    """Run (or resume) a campaign into ``run_dir``; see the module docstring.
+
+    ``workers`` is the number of worker processes (pool or local dask cluster);
+    ``scheduler`` a dask scheduler address (``executor="dask"`` implied)."""
+    from tqdm.auto import tqdm
+
+    if scheduler:
+        executor = "dask"
+    if executor not in EXECUTORS:
+        raise ParameterError(f"executor = {executor!r} is unknown: allowed {', '.join(EXECUTORS)}")
+    if int(workers) != workers or workers < 1:
+        raise ParameterError(f"workers = {workers} is out of range: allowed integers >= 1")
+    t0 = time.perf_counter()
+    info = prepare_run_dir(run_dir, design, model, fields, chain_length, resume)
+    n = len(design)
+    done_before = set(store.finished_samples(run_dir))
+    todo = [ch for ch in info["chains"] if not set(ch) <= done_before]
+    payload = [(ch, [design.point(i) for i in ch]) for ch in todo]
+    bar = tqdm(total=n, initial=len(done_before), desc="snapshots", unit="sample", disable=not progress,
+               file=sys.stderr, dynamic_ncols=True)
+
+    def refresh():
+        k = len(store.finished_samples(run_dir))
+        if k > bar.n:
+            bar.update(k - bar.n)
+
+    try:
+        if executor == "serial" or not payload:
+            for ch, pts in payload:
+                run_chain(model, run_dir, ch, pts, fields)
+                refresh()
+        elif executor == "pool":
+            import multiprocessing
+            from concurrent.futures import ProcessPoolExecutor
+
+            with single_thread_environment(), ProcessPoolExecutor(
+                    max_workers=min(workers, len(payload)), mp_context=multiprocessing.get_context("spawn")) as pool:
+                futures = [pool.submit(run_chain, model, run_dir, ch, pts, fields) for ch, pts in payload]
+                _wait(futures, refresh)
+        else:
+            with single_thread_environment():
+                client, cluster = _client(workers, scheduler)
+            try:
+                futures = [client.submit(run_chain, model, run_dir, ch, pts, fields, pure=False)
+                           for ch, pts in payload]
+                _wait(futures, refresh)
+            finally:
+                client.close()
+                if cluster is not None:
+                    cluster.close()
+        refresh()
+    finally:
+        bar.close()
+    recs = [store.read_sample(p) for p in store.finished_samples(run_dir).values()]
+    ok = sum(r["status"] == "ok" for r in recs)
+    return CampaignReport(samples=n, ok=ok, failed=len(recs) - ok, solved_now=len(recs) - len(done_before),
+                          wall_time=time.perf_counter() - t0, executor=executor,
+                          workers=1 if executor == "serial" else int(workers), run_dir=run_dir)
+
+
+def _wait(futures, refresh, poll: float = 0.5):
+    """Poll until every future is done (progress from the run folder), then re-raise task errors."""
+    pending = list(futures)
+    while pending:
+        time.sleep(poll)
+        refresh()
+        for f in [f for f in pending if f.done()]:
+            pending.remove(f)
+            f.result()  # a worker crash or a bug in the runner surfaces here
+
+
+def generate(design: Design, model, out: str, run_dir: str | None = None, **options) -> tuple:
+    """Run a campaign and combine it into ``out`` (netCDF); returns (report, dataset)."""
+    run_dir = run_dir or (os.path.splitext(out)[0] + ".run")
+    report = run_campaign(design, model, run_dir, **options)
+    ds = store.combine(run_dir, out)
+    return report, ds
