@@ -7,7 +7,7 @@ from skfem import MeshTet
 
 # (n_xy, n_z, end-cell ratio) per level: cells across, cells through the height,
 # ratio of the largest to the smallest cell through the height
-CUBE_LEVELS = {"coarse": (1, 8, 8.0), "default": (1, 16, 12.0), "fine": (2, 32, 12.0)}
+CUBE_LEVELS = {"coarse": (1, 8, 8.0), "default": (2, 20, 12.0), "fine": (3, 40, 12.0)}
 
 
 def graded_points(n: int, ratio: float) -> np.ndarray:
