@@ -65,6 +65,18 @@ def _limit_threads():
         pass
 
 
+@contextlib.contextmanager
+def _threadpool_limit():
+    """One thread for the already-loaded BLAS/OpenMP libraries of this process, restored after."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # pragma: no cover - threadpoolctl comes with scikit-learn
+        yield
+        return
+    with threadpool_limits(1):
+        yield
+
+
 def model_spec(model) -> dict:
     return {"name": model.name, "options": {f.name: getattr(model, f.name) for f in dataclasses.fields(model)
                                             if f.name != "name"}}
@@ -87,12 +99,15 @@ def solve_record(model, point: dict, initial) -> tuple[dict, object]:
     return rec, res
 
 
-def run_chain(model, run_dir: str, chain: list[int], points: list[dict], fields: bool) -> list[tuple[int, str]]:
+def run_chain(model, run_dir: str, chain: list[int], points: list[dict], fields: bool,
+              limit_threads: bool = True) -> list[tuple[int, str]]:
     """Solve one chain in order, writing each sample's record; returns [(index, status)].
 
     Samples already recorded in ``run_dir`` are not solved again; an ok record's
-    stored state seeds the next sample exactly as in the run that wrote it."""
-    _limit_threads()
+    stored state seeds the next sample exactly as in the run that wrote it.
+    ``limit_threads`` (in a worker process) sets one BLAS/OpenMP thread for good."""
+    if limit_threads:
+        _limit_threads()
     out = []
     state, seed_index = None, -1
     for index, point in zip(chain, points):
@@ -207,9 +222,10 @@ def run_campaign(design: Design, model, run_dir: str, *, executor: str = "pool",
 
     try:
         if executor == "serial" or not payload:
-            for ch, pts in payload:
-                run_chain(model, run_dir, ch, pts, fields)
-                refresh()
+            with single_thread_environment(), _threadpool_limit():
+                for ch, pts in payload:
+                    run_chain(model, run_dir, ch, pts, fields, limit_threads=False)
+                    refresh()
         elif executor == "pool":
             import multiprocessing
             from concurrent.futures import ProcessPoolExecutor

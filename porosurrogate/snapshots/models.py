@@ -73,10 +73,10 @@ def metadata_for(name: str, table: dict) -> tuple[str, str]:
     raise KeyError(name)
 
 
-def _mesh_dict(space, coordinate_map: str) -> dict:
+def _mesh_dict(space, coordinate_map: str, units: str) -> dict:
     return {"nodes": np.asarray(space.nodes2_coordinates(), float),
             "cells": np.asarray(space.basis_u.element_dofs.T, np.int64),
-            "n_vertices": int(space.n_p), "coordinate_map": coordinate_map}
+            "n_vertices": int(space.n_p), "coordinate_map": coordinate_map, "units": units}
 
 
 # --------------------------------------------------------------------------- bearing
@@ -109,8 +109,8 @@ class BearingModel:
         from ..fom import bearing
 
         ref = bearing.reference_mesh(self.mesh)
-        return normalise_mesh(ref, getattr(bearing, "REFERENCE_COORDINATE_MAP",
-                                           "x, y as stored; z = (width / 2) * zeta (half width, symmetry plane z = 0)"))
+        return normalise_mesh(ref, "X, Y [m] as stored; Z = (width / 2) * zeta, zeta in [0, 1] "
+                                   "(half width, symmetry plane Z = 0, side wall zeta = 1)", "m m 1 (X, Y, zeta)")
 
     def physical_nodes(self, nodes: np.ndarray, width: float) -> np.ndarray:
         from ..fom import bearing
@@ -128,20 +128,25 @@ class BearingModel:
         return out
 
 
-def normalise_mesh(ref, coordinate_map: str) -> dict:
+def normalise_mesh(ref, coordinate_map: str, units: str) -> dict:
     """Reference mesh as the dict above, from a MixedSpace-like object, a scikit-fem mesh or a dict."""
     if isinstance(ref, dict):
         out = dict(ref)
         out.setdefault("coordinate_map", coordinate_map)
+        out.setdefault("units", units)
         return out
     if hasattr(ref, "nodes2_coordinates"):
-        return _mesh_dict(ref, coordinate_map)
+        return _mesh_dict(ref, coordinate_map, units)
+    if isinstance(ref, tuple) and len(ref) == 2:  # (points (N, 3), tets (E, 4)) of the vertices
+        from skfem import MeshTet
+
+        ref = MeshTet(np.asarray(ref[0], float).T, np.asarray(ref[1], np.int64).T)
     if hasattr(ref, "p") and hasattr(ref, "t"):  # scikit-fem MeshTet: build the P2 numbering
         from skfem import CellBasis, ElementTetP2
 
-        b = CellBasis(ref, ElementTetP2(), intorder=1)
+        b = CellBasis(ref, ElementTetP2(), intorder=2)
         return {"nodes": np.asarray(b.doflocs.T, float), "cells": np.asarray(b.element_dofs.T, np.int64),
-                "n_vertices": int(ref.p.shape[1]), "coordinate_map": coordinate_map}
+                "n_vertices": int(ref.p.shape[1]), "coordinate_map": coordinate_map, "units": units}
     raise TypeError(f"cannot read a reference mesh from {type(ref).__name__}")
 
 
@@ -257,7 +262,7 @@ class ConfinedCompressionModel:
         from ..fom.mesh import cube_mesh
         from ..fom.space import MixedSpace
 
-        return _mesh_dict(MixedSpace(cube_mesh(self.mesh), intorder=2), "x = width * X (unit cube, side = width)")
+        return _mesh_dict(MixedSpace(cube_mesh(self.mesh), intorder=2), "x = width * X (unit cube, side = width)", "1")
 
     def physical_nodes(self, nodes: np.ndarray, width: float) -> np.ndarray:
         return np.asarray(nodes, float) * width

@@ -261,7 +261,7 @@ def combine(run_dir: str, out: str | None = None, fields: bool | None = None):
                 u[i], p[i] = rec["u"], rec["p"]
         data.update(
             mesh_nodes=(("node", "component"), nodes, _var_attrs(
-                "m", "reference mesh node coordinates (P2 nodes; the first `vertex` are the vertices)",
+                mesh["units"], "reference mesh node coordinates (P2 nodes; the first `vertex` are the vertices)",
                 coordinate_map=mesh["coordinate_map"])),
             mesh_cells=(("cell", "cell_node"), cells.astype(np.int32), _var_attrs(
                 "1", "P2 tetrahedra: node indices, 4 vertices then 6 edge nodes (scikit-fem order)")),
