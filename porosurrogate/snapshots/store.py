@@ -41,6 +41,13 @@ SAMPLES_DIR = "samples"
 _SAMPLE_RE = re.compile(r"^sample-(\d{6,})\.npz$")
 
 
+def _umask_mode(path: str) -> None:
+    """Give a file written through a temporary name the usual permissions (0666 & ~umask)."""
+    mask = os.umask(0)
+    os.umask(mask)
+    os.chmod(path, 0o666 & ~mask)
+
+
 # --------------------------------------------------------------------------- run folder
 def sample_path(run_dir: str, index: int) -> str:
     return os.path.join(run_dir, SAMPLES_DIR, f"sample-{index:06d}.npz")
@@ -70,6 +77,7 @@ def write_sample(run_dir: str, index: int, record: dict) -> str:
             np.savez(fh, **arrays)
             fh.flush()
             os.fsync(fh.fileno())
+        _umask_mode(tmp)
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
@@ -274,7 +282,11 @@ def combine(run_dir: str, out: str | None = None, fields: bool | None = None):
     if out is not None:
         from ..commands.common import atomic_write
 
-        atomic_write(out, lambda tmp: ds.to_netcdf(tmp, engine="netcdf4", format="NETCDF4", encoding=encoding))
+        def write(tmp):
+            ds.to_netcdf(tmp, engine="netcdf4", format="NETCDF4", encoding=encoding)
+            _umask_mode(tmp)
+
+        atomic_write(out, write)
     return ds
 
 
@@ -392,4 +404,8 @@ def export_vtu(ds, index: int, path: str, source: str = "") -> None:
     mesh = meshio.Mesh(points, [("tetra10", vtk)], point_data={"displacement": u, "pore_pressure": p})
     from ..commands.common import atomic_write
 
-    atomic_write(path, lambda tmp: meshio.write(tmp, mesh, file_format="vtu"))
+    def write(tmp):
+        meshio.write(tmp, mesh, file_format="vtu")
+        _umask_mode(tmp)
+
+    atomic_write(path, write)

@@ -1,0 +1,107 @@
+"""``porosurrogate generate``: run a snapshot campaign and write its netCDF dataset."""
+
+from __future__ import annotations
+
+import argparse
+import os
+
+from ..params import MESH_LEVELS, ParameterError, parse_overrides
+from .common import add_common_output, add_param_option, add_solver_option, report, write_json
+
+NAME = "generate"
+HELP = "run a snapshot campaign of full-order solves over (kappa, width, speed) and write a netCDF dataset"
+
+
+def add_arguments(p):
+    from ..snapshots.design import KINDS
+    from ..snapshots.models import MODELS
+
+    p.add_argument("--design", choices=KINDS, required=True,
+                   help="sobol / lhs (scipy.stats.qmc, seedable), grid (full tensor grid), file (--points CSV)")
+    p.add_argument("--n", metavar="N",
+                   help="number of samples (sobol, lhs); points per axis for grid (N or NKxNWxNS)")
+    p.add_argument("--points", metavar="CSV", help="CSV with header kappa,width,speed (SI) for --design file")
+    p.add_argument("--seed", type=int, default=0, help="random seed of sobol/lhs (default 0)")
+    p.add_argument("--bounds", action="append", default=[], metavar="NAME=LO:HI",
+                   help="override a design range in SI units, e.g. kappa=1e-16:1e-13, width=2e-3:7e-3, "
+                        "speed=0.1:10 (defaults: kappa 1e-17:1e-12 m^2, width 1.5e-3:8e-3 m, speed 0.1:10 rad/s)")
+    p.add_argument("--interference", type=float, default=0.1e-3, help="wall interference [m] (default 1e-4)")
+    p.add_argument("--model", choices=list(MODELS), default="bearing",
+                   help="full-order model: the rotating bearing (default) or the cheap confined-compression "
+                        "load-relaxation model (kappa, width -> specimen height, speed -> observation time)")
+    p.add_argument("--mesh", choices=MESH_LEVELS, default="coarse", help="mesh level (default coarse)")
+    p.add_argument("--fields", action=argparse.BooleanOptionalAction, default=True,
+                   help="store the displacement and pressure fields with the reference mesh (default yes)")
+    group = p.add_mutually_exclusive_group()
+    group.add_argument("--workers", type=int, default=1,
+                       help="local worker processes, one BLAS thread each (default 1: in this process)")
+    group.add_argument("--dask-workers", type=int, metavar="N", help="start a local dask.distributed cluster of N workers")
+    group.add_argument("--scheduler", metavar="ADDR",
+                       help="dask.distributed scheduler address (tcp://HOST:PORT); the run folder must be on a "
+                            "file system the workers share")
+    p.add_argument("--chain-length", type=int, default=6,
+                   help="longest continuation chain (one task per chain; default 6)")
+    p.add_argument("--run-dir", metavar="DIR", help="folder of per-sample records (default: OUT without .nc + '.run')")
+    p.add_argument("--resume", action="store_true", help="continue the campaign in --run-dir, skipping finished samples")
+    p.add_argument("--out", required=True, metavar="FILE.nc", help="the dataset to write (netCDF4)")
+    add_param_option(p)
+    add_solver_option(p)
+    add_common_output(p, plot=False)
+
+
+def _design(args):
+    from ..snapshots import design as dz
+
+    bounds = dz.parse_bounds(args.bounds)
+    if args.design == "file":
+        if args.n is not None:
+            raise ParameterError("--n is not used with --design file (the points come from --points)")
+        return dz.from_csv(args.points, bounds) if args.points else dz.make_design("file")
+    if args.n is None:
+        raise ParameterError(f"--design {args.design} needs --n")
+    if args.design == "grid":
+        return dz.grid(dz.parse_grid_n(args.n), bounds)
+    try:
+        n = int(args.n)
+    except ValueError:
+        raise ParameterError(f"--n {args.n!r} is not an integer") from None
+    return dz.make_design(args.design, n, bounds, args.seed)
+
+
+def run(args) -> int:
+    from ..snapshots import campaign, store
+    from ..snapshots.models import make_model
+
+    if not args.out.endswith(".nc"):
+        raise ParameterError(f"--out {args.out!r} must end in .nc (netCDF4)")
+    design = _design(args)
+    design.interference = float(args.interference)
+    if not design.interference > 0:
+        raise ParameterError(f"--interference {args.interference:g} is out of range: allowed (0, inf) m")
+    material = parse_overrides(args.param)
+    if "kappa" in material:
+        raise ParameterError("--param kappa is not allowed here: kappa is a design parameter (use --bounds)")
+    model = make_model(args.model, mesh=args.mesh, solver=args.solver, material=material)
+    for flag in ("workers", "dask_workers", "chain_length"):
+        v = getattr(args, flag)
+        if v is not None and v < 1:
+            raise ParameterError(f"--{flag.replace('_', '-')} {v} is out of range: allowed integers >= 1")
+    if args.scheduler:
+        opts = dict(executor="dask", scheduler=args.scheduler)
+    elif args.dask_workers:
+        opts = dict(executor="dask", workers=args.dask_workers)
+    else:
+        opts = dict(executor="pool" if args.workers > 1 else "serial", workers=args.workers)
+    run_dir = args.run_dir or (os.path.splitext(args.out)[0] + ".run")
+    rep = campaign.run_campaign(design, model, run_dir, fields=args.fields, resume=args.resume,
+                                chain_length=args.chain_length, progress=not args.quiet, **opts)
+    ds = store.combine(run_dir, args.out)
+    info = store.summary(ds, args.out)
+    if args.json:
+        write_json(args.json, {"campaign": rep.to_dict(), "dataset": info})
+    report(args, f"{args.out}: {info['ok']} of {info['samples']} samples ok, {info['failed']} failed "
+                 f"({rep.solved_now} solved now, {rep.wall_time:.1f} s, {rep.executor} x {rep.workers}); "
+                 f"run folder {run_dir}")
+    for f in info["failures"]:
+        report(args, f"  sample {f['sample']}: {f['message']}")
+    return 0
