@@ -275,7 +275,8 @@ def chains(design: Design, max_length: int = 6) -> list[list[int]]:
     if int(max_length) != max_length or max_length < 1:
         raise ParameterError(f"chain length = {max_length} is out of range: allowed integers >= 1")
     g = max(1, math.ceil(math.sqrt(n / max_length)))
-    u = np.clip(to_unit(design.kappa, design.width, design.speed, design.bounds), 0.0, 1.0)
+    with np.errstate(invalid="ignore", divide="ignore"):  # an impossible point (kappa <= 0) still gets a chain
+        u = np.clip(np.nan_to_num(to_unit(design.kappa, design.width, design.speed, design.bounds)), 0.0, 1.0)
     cell_w = np.minimum((u[:, 1] * g).astype(int), g - 1)
     cell_s = np.minimum((u[:, 2] * g).astype(int), g - 1)
     # serpentine over the cells so that consecutive cells (and chains) are neighbours

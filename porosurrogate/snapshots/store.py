@@ -310,15 +310,15 @@ def open_dataset(path: str):
         raise ParameterError(
             f"{path} is not a porosurrogate snapshot dataset: global attribute schema = "
             f"{ds.attrs.get('schema')!r}, expected {SCHEMA!r}")
-    version = ds.attrs.get("schema_version")
+    raw = ds.attrs.get("schema_version")
     try:
-        version = int(version)
+        version = int(raw)
     except (TypeError, ValueError):
         version = None
     if version != SCHEMA_VERSION:
+        shown = raw.item() if isinstance(raw, np.generic) else raw
         raise ParameterError(
-            f"{path} has schema_version = {ds.attrs.get('schema_version')!r}: this porosurrogate reads "
-            f"schema_version {SCHEMA_VERSION}")
+            f"{path} has schema_version = {shown!r}: this porosurrogate reads schema_version {SCHEMA_VERSION}")
     missing = [v for v in REQUIRED if v not in ds.variables]
     if missing:
         raise ParameterError(f"{path} lacks required variables {', '.join(missing)} (schema {SCHEMA_VERSION})")

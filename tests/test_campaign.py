@@ -1,0 +1,170 @@
+"""Campaign runner: executor equivalence, failures, resume after SIGKILL, run-folder hygiene.
+
+The model is the cheap confined-compression FOM (a real solve: the load-relaxation of
+a cube of the bearing material), so every test runs real Newton iterations in seconds."""
+
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import numpy as np
+import pytest
+
+from porosurrogate.params import ParameterError
+from porosurrogate.snapshots import campaign, store
+from porosurrogate.snapshots.design import Design, sobol
+from porosurrogate.snapshots.models import ConfinedCompressionModel
+
+MODEL = ConfinedCompressionModel(mesh="coarse", steps=3)
+QOIS = list(ConfinedCompressionModel.QOIS)
+
+
+def _qois(ds):
+    return np.column_stack([ds[q].values for q in QOIS])
+
+
+def _assert_same(a, b, rtol=1e-8):
+    np.testing.assert_array_equal(a["status"].values, b["status"].values)
+    # solver tolerance: Newton stops at rtol 1e-10 of the load; values near zero get an absolute floor
+    np.testing.assert_allclose(_qois(a), _qois(b), rtol=rtol, atol=1e-9 * np.abs(_qois(b)).max())
+
+
+@pytest.fixture(scope="module")
+def serial(tmp_path_factory):
+    d = tmp_path_factory.mktemp("serial")
+    design = sobol(10, seed=7)
+    rep = campaign.run_campaign(design, MODEL, str(d / "run"), executor="serial", progress=False, chain_length=3)
+    return design, rep, store.combine(str(d / "run"), str(d / "serial.nc"))
+
+
+def test_serial_campaign_completes(serial):
+    design, rep, ds = serial
+    assert rep.ok == 10 and rep.failed == 0 and rep.solved_now == 10
+    assert (ds["status"].values == 0).all() and (ds["newton_iterations"].values > 0).all()
+    # chains of 3 step kappa down and each sample but a chain's first was seeded by its predecessor
+    for c in range(int(ds["chain"].max()) + 1):
+        idx = np.flatnonzero(ds["chain"].values == c)
+        order = idx[np.argsort(-ds["kappa"].values[idx])]
+        assert ds["seeded_from"].values[order[0]] == -1
+        np.testing.assert_array_equal(ds["seeded_from"].values[order[1:]], order[:-1])
+    # physics sanity of the model: at t_end the solid carries what the fluid does not
+    frac = ds["fluid_load_fraction_bottom"].values
+    assert ((frac > -1e-6) & (frac < 1)).all()
+
+
+def test_pool_and_dask_equal_serial(serial, tmp_path):
+    design, _, ref = serial
+    pool = campaign.run_campaign(design, MODEL, str(tmp_path / "pool"), executor="pool", workers=2,
+                                 progress=False, chain_length=3)
+    dask = campaign.run_campaign(design, MODEL, str(tmp_path / "dask"), executor="dask", workers=2,
+                                 progress=False, chain_length=3)
+    assert pool.ok == dask.ok == 10
+    _assert_same(store.combine(str(tmp_path / "pool")), ref)
+    _assert_same(store.combine(str(tmp_path / "dask")), ref)
+
+
+def test_failed_sample_is_recorded_and_the_chain_goes_on(tmp_path):
+    # sample 1 has an impossible permeability; it sits between two good ones of the same chain
+    design = Design(kappa=[1e-13, -1.0, 1e-15, 1e-14], width=[3e-3, 3e-3, 3e-3, 4e-3], speed=[1, 1, 1, 2])
+    rep = campaign.run_campaign(design, MODEL, str(tmp_path / "run"), executor="serial", progress=False)
+    assert rep.ok == 3 and rep.failed == 1
+    ds = store.combine(str(tmp_path / "run"), str(tmp_path / "f.nc"))
+    np.testing.assert_array_equal(ds["status"].values, [0, 1, 0, 0])
+    msg = str(ds["message"].values[1])
+    assert msg.startswith("ParameterError: kappa = -1") and "allowed" in msg
+    assert np.isnan(ds["settlement"].values[1]) and np.isnan(ds["u"].values[1]).all()
+    assert np.isfinite(ds["u"].values[[0, 2, 3]]).all()
+    # the sample after the failure is seeded from the last converged state, not the failed one
+    assert ds["seeded_from"].values[1] != 1 and ds["seeded_from"].values[2] in (0, 3)
+
+
+def test_run_dir_guards(serial, tmp_path):
+    design = sobol(4, seed=1)
+    run = str(tmp_path / "run")
+    campaign.run_campaign(design, MODEL, run, executor="serial", progress=False)
+    with pytest.raises(ParameterError, match="already holds a campaign .* --resume"):
+        campaign.run_campaign(design, MODEL, run, executor="serial", progress=False)
+    with pytest.raises(ParameterError, match="different campaign \\(fingerprint"):
+        campaign.run_campaign(sobol(4, seed=2), MODEL, run, executor="serial", progress=False, resume=True)
+    with pytest.raises(ParameterError, match="different campaign \\(model"):
+        campaign.run_campaign(design, ConfinedCompressionModel(steps=4), run, executor="serial",
+                              progress=False, resume=True)
+    rep = campaign.run_campaign(design, MODEL, run, executor="serial", progress=False, resume=True)
+    assert rep.solved_now == 0 and rep.ok == 4
+
+
+def test_resume_cleans_partial_and_corrupt_files(tmp_path):
+    design = sobol(6, seed=3)
+    run = str(tmp_path / "run")
+    campaign.run_campaign(design, MODEL, run, executor="serial", progress=False)
+    ref = store.combine(run)
+    files = store.finished_samples(run)
+    # a temporary file as a kill during a write leaves it, and a truncated record (disk fault)
+    with open(os.path.join(run, "samples", ".tmp-sample-abc.npz"), "wb") as fh:
+        fh.write(b"PK\x03\x04partial")
+    with open(files[2], "r+b") as fh:
+        fh.truncate(100)
+    os.remove(files[4])
+    rep = campaign.run_campaign(design, MODEL, run, executor="serial", progress=False, resume=True)
+    assert rep.solved_now == 2 and rep.ok == 6
+    assert sorted(os.listdir(os.path.join(run, "samples"))) == sorted(os.path.basename(p) for p in files.values())
+    _assert_same(store.combine(run), ref, rtol=1e-10)
+
+
+KILL_SCRIPT = textwrap.dedent("""
+    import sys
+    from porosurrogate.snapshots import campaign
+    from porosurrogate.snapshots.design import sobol
+    from porosurrogate.snapshots.models import ConfinedCompressionModel
+    campaign.run_campaign(sobol(16, seed=9), ConfinedCompressionModel(mesh="coarse", steps=12), sys.argv[1],
+                          executor="pool", workers=2, chain_length=4, progress=False)
+""")
+
+
+def test_sigkill_then_resume_gives_every_sample_once(tmp_path):
+    run = str(tmp_path / "run")
+    proc = subprocess.Popen([sys.executable, "-c", KILL_SCRIPT, run], start_new_session=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    deadline = time.time() + 120
+    while time.time() < deadline and len(store.finished_samples(run)) < 3 and proc.poll() is None:
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)  # the runner and its pool workers, mid-campaign
+    proc.wait()
+    done = len(store.finished_samples(run))
+    assert 3 <= done < 16, f"kill landed outside the campaign ({done} samples; {proc.stderr.read()[-500:]})"
+    for path in store.finished_samples(run).values():  # what was written is complete
+        store.read_sample(path)
+    model = ConfinedCompressionModel(mesh="coarse", steps=12)
+    rep = campaign.run_campaign(sobol(16, seed=9), model, run, executor="serial", progress=False, chain_length=4,
+                                resume=True)
+    assert rep.ok == 16 and rep.solved_now == 16 - done
+    names = sorted(os.listdir(os.path.join(run, "samples")))
+    assert names == [f"sample-{i:06d}.npz" for i in range(16)]  # each exactly once, nothing else
+    resumed = store.combine(run)
+    fresh = campaign.run_campaign(sobol(16, seed=9), model, str(tmp_path / "fresh"), executor="serial",
+                                  progress=False, chain_length=4)
+    assert fresh.ok == 16
+    _assert_same(resumed, store.combine(str(tmp_path / "fresh")), rtol=1e-10)
+
+
+def test_cli_generate_resume_and_errors(tmp_path, capsys):
+    from porosurrogate.cli import main
+
+    out = str(tmp_path / "c.nc")
+    args = ["generate", "--design", "lhs", "--n", "3", "--model", "confined-compression", "--quiet", "--out", out]
+    assert main(args) == 0 and os.path.exists(out)
+    assert main(args) == 2
+    assert "already holds a campaign" in capsys.readouterr().err
+    assert main(args + ["--resume", "--json", str(tmp_path / "r.json")]) == 0
+    import json
+
+    r = json.loads((tmp_path / "r.json").read_text())
+    assert r["campaign"]["solved_now"] == 0 and r["dataset"]["ok"] == 3
+    assert main(["generate", "--design", "sobol", "--n", "4", "--bounds", "width=1e-4:2e-3", "--out", out]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "width bounds 0.0001:0.002 m" in err and "allowed" in err
+    assert main(["generate", "--design", "sobol", "--out", out]) == 2
+    assert "needs --n" in capsys.readouterr().err

@@ -1,0 +1,125 @@
+"""Dataset schema: netCDF readable by xarray and netCDF4 alone, units everywhere, validation
+of foreign files, the dataset command, VTU export."""
+
+import json
+import os
+
+import netCDF4
+import numpy as np
+import pytest
+import xarray as xr
+
+from porosurrogate.cli import main
+from porosurrogate.params import ParameterError
+from porosurrogate.snapshots import campaign, store
+from porosurrogate.snapshots.design import Design
+from porosurrogate.snapshots.models import ConfinedCompressionModel
+
+MODEL = ConfinedCompressionModel(mesh="coarse", steps=3)
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    d = tmp_path_factory.mktemp("store")
+    design = Design(kappa=[1e-13, 1e-15, 0.0, 1e-16], width=[2e-3, 3e-3, 3e-3, 6e-3], speed=[0.5, 1.0, 1.0, 5.0],
+                    kind="file")
+    campaign.run_campaign(design, MODEL, str(d / "run"), executor="serial", progress=False)
+    path = str(d / "set.nc")
+    store.combine(str(d / "run"), path)
+    return path, str(d / "run")
+
+
+def test_netcdf4_alone_reads_it_and_every_variable_has_units(dataset):
+    path, _ = dataset
+    with netCDF4.Dataset(path) as nc:
+        assert nc.schema == store.SCHEMA and int(nc.schema_version) == store.SCHEMA_VERSION
+        for attr in ("package_version", "mesh_level", "created", "material_shear_modulus", "material_alpha"):
+            assert attr in nc.ncattrs()
+        assert nc.dimensions["sample"].size == 4
+        for name, var in nc.variables.items():
+            assert "units" in var.ncattrs() and "long_name" in var.ncattrs(), name
+        assert nc["kappa"].units == "m2" and nc["wall_time"].units == "s" and nc["u"].units == "m"
+        assert nc["p"].units == "Pa" and nc["settlement"].units == "m"
+        np.testing.assert_array_equal(nc["status"][:], [0, 0, 1, 0])
+        assert nc["mesh_cells"].shape[1] == 10
+
+
+def test_xarray_round_trip_matches_the_records(dataset):
+    path, run = dataset
+    ds = store.open_dataset(path)
+    for i, p in store.finished_samples(run).items():
+        rec = store.read_sample(p)
+        if rec["status"] == "ok":
+            assert ds["settlement"].values[i] == rec["qoi"]["settlement"]
+            np.testing.assert_array_equal(ds["u"].values[i], rec["u"])
+            np.testing.assert_array_equal(ds["p"].values[i], rec["p"])
+    assert "kappa = 0" in str(ds["message"].values[2])
+    # the reference mesh is stored once and is consistent with the fields
+    assert ds["mesh_nodes"].dims == ("node", "component") and ds.sizes["node"] == ds["u"].shape[1]
+    assert ds["mesh_cells"].values[:, :4].max() < ds.sizes["vertex"] <= ds["mesh_cells"].values.max()
+    assert store.qoi_names(ds) == list(ConfinedCompressionModel.QOIS)
+
+
+def test_without_fields(dataset, tmp_path):
+    _, run = dataset
+    ds = store.combine(run, str(tmp_path / "nf.nc"), fields=False)
+    assert "u" not in ds and "mesh_nodes" not in ds
+    s = store.summary(store.open_dataset(str(tmp_path / "nf.nc")))
+    assert s["fields"] is False and s["samples"] == 4
+
+
+def test_foreign_and_bad_files_are_refused(tmp_path):
+    foreign = str(tmp_path / "foreign.nc")
+    xr.Dataset({"a": ("x", np.arange(3.0))}).to_netcdf(foreign)
+    with pytest.raises(ParameterError, match="not a porosurrogate snapshot dataset"):
+        store.open_dataset(foreign)
+    future = str(tmp_path / "future.nc")
+    xr.Dataset({"a": ("sample", np.arange(3.0))}, attrs={"schema": store.SCHEMA, "schema_version": 99}).to_netcdf(future)
+    with pytest.raises(ParameterError, match="schema_version = 99: this porosurrogate reads schema_version 1"):
+        store.open_dataset(future)
+    text = tmp_path / "text.nc"
+    text.write_text("hello\n")
+    with pytest.raises(ParameterError, match="not a readable netCDF file"):
+        store.open_dataset(str(text))
+    with pytest.raises(ParameterError, match="does not exist"):
+        store.open_dataset(str(tmp_path / "nope.nc"))
+
+
+def test_dataset_info_command(dataset, capsys):
+    path, _ = dataset
+    assert main(["dataset", "info", path, "--json", "-"]) == 0
+    s = json.loads(capsys.readouterr().out)
+    assert s["samples"] == 4 and s["ok"] == 3 and s["failed"] == 1 and s["mesh_level"] == "coarse"
+    assert s["schema_version"] == 1 and s["ranges"]["kappa"] == [0.0, 1e-13]
+    assert s["failures"][0]["sample"] == 2
+
+
+def test_dataset_command_errors_are_one_line(tmp_path, capsys):
+    bad = tmp_path / "bad.nc"
+    bad.write_text("not netcdf")
+    assert main(["dataset", "info", str(bad)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "not a readable netCDF file" in err
+
+
+def test_export_vtu(dataset, tmp_path, capsys):
+    import meshio
+
+    path, _ = dataset
+    out = str(tmp_path / "s1.vtu")
+    assert main(["dataset", "export", path, "--sample", "1", "--vtu", out, "--quiet"]) == 0
+    m = meshio.read(out)
+    ds = store.open_dataset(path)
+    cells = m.cells_dict["tetra10"]
+    # physical coordinates: the unit cube scaled by the width (3 mm) of sample 1
+    np.testing.assert_allclose(m.points.max(axis=0), 3e-3, rtol=1e-12)
+    # VTK order: node 4 + j is the midpoint of the VTK edge j of every cell
+    for j, (a, b) in enumerate(store._VTK_EDGES):
+        np.testing.assert_allclose(m.points[cells[:, 4 + j]], 0.5 * (m.points[cells[:, a]] + m.points[cells[:, b]]),
+                                   atol=1e-15)
+    np.testing.assert_array_equal(m.point_data["displacement"], ds["u"].values[1])
+    nv = ds.sizes["vertex"]
+    np.testing.assert_array_equal(m.point_data["pore_pressure"][:nv], ds["p"].values[1])
+    assert main(["dataset", "export", path, "--sample", "2", "--vtu", out]) == 2  # the failed sample
+    assert main(["dataset", "export", path, "--sample", "9", "--vtu", out]) == 2
+    assert "allowed 0 .. 3" in capsys.readouterr().err
