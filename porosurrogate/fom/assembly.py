@@ -31,26 +31,37 @@ class SparsePattern:
         self.free_dofs = np.flatnonzero(self.free)
         self.free_index[self.free_dofs] = np.arange(self.free_dofs.size)
         self.n_free = self.free_dofs.size
+        # one sort of all (row, col) keys gives the pattern and every entry's position
         keys = []
-        for t in tables:
-            r = self.free_index[t]
-            rr = np.repeat(r, t.shape[1], axis=1).ravel()
-            cc = np.tile(r, (1, t.shape[1])).ravel()
-            ok = (rr >= 0) & (cc >= 0)
-            keys.append(rr[ok] * self.n_free + cc[ok])
-        ukeys = np.unique(np.concatenate(keys)) if keys else np.zeros(0, np.int64)
-        rows = ukeys // self.n_free
-        self.indices = (ukeys % self.n_free).astype(np.int32)
-        self.indptr = np.searchsorted(rows, np.arange(self.n_free + 1)).astype(np.int32)
-        self.nnz = ukeys.size
-        self.maps = []
         for t in tables:
             r = self.free_index[t]
             rr = np.repeat(r, t.shape[1], axis=1)
             cc = np.tile(r, (1, t.shape[1]))
-            pos = np.searchsorted(ukeys, rr * self.n_free + cc)
-            pos[(rr < 0) | (cc < 0)] = self.nnz  # dropped: constrained row or column
-            self.maps.append(pos.reshape(t.shape[0], -1))
+            k = rr * self.n_free + cc
+            k[(rr < 0) | (cc < 0)] = -1  # constrained row or column: dropped
+            keys.append(k.ravel())
+        allkeys = np.concatenate(keys) if keys else np.zeros(0, np.int64)
+        order = np.argsort(allkeys, kind="stable")
+        ks = allkeys[order]
+        valid = ks >= 0
+        new = np.ones(ks.size, bool)
+        new[1:] = ks[1:] != ks[:-1]
+        new &= valid
+        ukeys = ks[new]
+        self.nnz = ukeys.size
+        ids = np.cumsum(new) - 1
+        ids[~valid] = self.nnz
+        pos = np.empty_like(ids)
+        pos[order] = ids
+        rows = ukeys // max(self.n_free, 1)
+        self.indices = (ukeys % max(self.n_free, 1)).astype(np.int32)
+        self.indptr = np.searchsorted(rows, np.arange(self.n_free + 1)).astype(np.int32)
+        self.maps = []
+        offset = 0
+        for t in tables:
+            size = t.shape[0] * t.shape[1] ** 2
+            self.maps.append(pos[offset : offset + size].reshape(t.shape[0], -1))
+            offset += size
 
     def matrix(self, contributions) -> sp.csr_matrix:
         """Assemble sum of ``(term_index, elements_or_None, local_matrices)``.

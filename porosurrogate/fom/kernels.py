@@ -25,7 +25,7 @@ contribution (1 for the full model; hyper-reduction weights for the ROM).
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 # parameter vector layout (floats)
 MU, LAM, ALPHA, C_P, C_J, S_ADV, A_ADV, K_MOB, FS = range(9)
@@ -53,7 +53,7 @@ def _inv3(F, Finv):
     return det
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def biot_cell_kernel(dN2, hess2, N1, dN1, dx, ue, pe, p_ref, J_ref, vel, tau, weights, prm, want_matrix):
     """Element residuals (E, 34) and tangents (E, 34, 34) of the Biot equations.
 
@@ -68,23 +68,23 @@ def biot_cell_kernel(dN2, hess2, N1, dN1, dx, ue, pe, p_ref, J_ref, vel, tau, we
     mu, lam, alpha = prm[MU], prm[LAM], prm[ALPHA]
     c_p, c_J, s_adv, a_adv, kmob, fs = prm[C_P], prm[C_J], prm[S_ADV], prm[A_ADV], prm[K_MOB], prm[FS]
     advect = s_adv != 0.0 or a_adv != 0.0
-    F = np.empty((3, 3))
-    Finv = np.empty((3, 3))
-    Cinv = np.empty((3, 3))
-    b = np.empty((10, 3))
-    Minv = np.empty((3, 3))  # dF/dv (directional derivative of F along v)
-    Hv = np.empty((10, 3))  # hess2[a] @ v
-    gp = np.empty(3)
-    z = np.empty(3)
-    Cg = np.empty(3)
-    Dg = np.empty(3)
-    dJv = np.empty(30)  # derivative of v.grad J wrt local u dofs
-    dq = np.empty((30, 3))  # derivative of Darcy flux wrt local u dofs
-    for e in range(E):
+    for e in prange(E):  # elements are independent: parallel over the cores numba is given
         we = weights[e]
         if we == 0.0:
             continue
-        ke = K[e] if want_matrix else K[0]
+        F = np.empty((3, 3))
+        Finv = np.empty((3, 3))
+        Cinv = np.empty((3, 3))
+        b = np.empty((10, 3))
+        Minv = np.empty((3, 3))  # dF/dv (directional derivative of F along v)
+        Hv = np.empty((10, 3))  # hess2[a] @ v
+        gp = np.empty(3)
+        z = np.empty(3)
+        Cg = np.empty(3)
+        Dg = np.empty(3)
+        dJv = np.zeros(30)  # derivative of v.grad J wrt local u dofs
+        dq = np.empty((30, 3))  # derivative of Darcy flux wrt local u dofs
+        trFM = 0.0
         for q in range(Q):
             w = we * dx[e, q]
             # deformation gradient
@@ -189,12 +189,12 @@ def biot_cell_kernel(dN2, hess2, N1, dN1, dx, ue, pe, p_ref, J_ref, vel, tau, we
                             val = h * b[a, i] * b[bb, k] - g * b[a, k] * b[bb, i]
                             if i == k:
                                 val += mu * gg
-                            ke[3 * a + i, 3 * bb + k] += w * val
+                            K[e, 3 * a + i, 3 * bb + k] += w * val
             # momentum / pressure: dP/dp = -alpha J F^-T
             for a in range(10):
                 for i in range(3):
                     for c in range(4):
-                        ke[3 * a + i, 30 + c] += -w * alpha * J * b[a, i] * N1[e, q, c]
+                        K[e, 3 * a + i, 30 + c] += -w * alpha * J * b[a, i] * N1[e, q, c]
             # ---- fluid / displacement
             # d(J C^-1 grad p)/du_bk = J [b_k C^-1 gp - f_k (b.z) - (F^-1 b) z_k],  f_k = F^-1[:, k]
             for bb in range(10):
@@ -233,7 +233,7 @@ def biot_cell_kernel(dN2, hess2, N1, dN1, dx, ue, pe, p_ref, J_ref, vel, tau, we
                         s = 0.0
                         for i in range(3):
                             s += dq[col, i] * dN1[e, q, c, i]
-                        ke[30 + c, col] += fs * w * ((dm + dstrong) * N1[e, q, c] + s + tv * vq * dstrong)
+                        K[e, 30 + c, col] += fs * w * ((dm + dstrong) * N1[e, q, c] + s + tv * vq * dstrong)
             # ---- fluid / pressure
             for c in range(4):
                 vq = 0.0
@@ -250,7 +250,7 @@ def biot_cell_kernel(dN2, hess2, N1, dN1, dx, ue, pe, p_ref, J_ref, vel, tau, we
                         for j in range(3):
                             s += dN1[e, q, c, i] * Cinv[i, j] * dN1[e, q, d, j]
                     val = (c_p * N1[e, q, d] + s_adv * vd) * N1[e, q, c] + kmob * J * s + tv * vq * s_adv * vd
-                    ke[30 + c, 30 + d] += fs * w * val
+                    K[e, 30 + c, 30 + d] += fs * w * val
     return R, K
 
 
