@@ -63,16 +63,18 @@ def test_subset_with_weights_is_the_full_assembly_restricted(space):
     assert abs(A_half / 2.5 + A_rest - A_full).max() < 1e-12
 
 
-@pytest.mark.skipif("pardiso" not in available_solvers(), reason="pypardiso not installed")
-def test_pardiso_and_superlu_agree(space):
+@pytest.mark.parametrize("name", ["pardiso", "mumps"])
+def test_direct_solvers_agree_with_superlu(space, name):
+    if name not in available_solvers():
+        pytest.skip(f"{name} is not installed")
     rng = np.random.default_rng(3)
     prob = Problem(space, [_term(space, True, rng)], fixed=np.arange(30))
     x = np.concatenate([0.01 * rng.standard_normal(space.n_u), rng.standard_normal(space.n_p)])
     r, A = prob.evaluate(x)
     b = r[prob.free]
     sols = []
-    for name in ("pardiso", "superlu"):
-        s = make_solver(name)
+    for solver in (name, "superlu"):
+        s = make_solver(solver)
         s.factorize(A)
         s.factorize(A * 2.0)  # numeric refactorisation on the same pattern
         sols.append(s.solve(b) * 2.0)

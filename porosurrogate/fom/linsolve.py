@@ -80,19 +80,28 @@ class PardisoSolver:
         return x.ravel()
 
 
-class MumpsSolver:  # pragma: no cover - optional dependency
+class MumpsSolver:
+    """MUMPS through python-mumps, built against Debian's sequential libmumps-seq-dev;
+    METIS ordering when the build has it, analysis reused while the pattern is unchanged."""
+
     name = "mumps"
 
     def __init__(self):
         import mumps
 
         self._ctx = mumps.Context()
+        self._ordering = "metis" if "metis" in mumps.possible_orderings() else "auto"
+        self._pattern = None
 
     def factorize(self, A):
-        self._ctx.factor(A.tocsc(), ordering="metis")
+        A = A.tocsr()
+        A.sort_indices()
+        key = (A.shape, A.nnz, hash(A.indptr.tobytes()), hash(A.indices.tobytes()))
+        self._ctx.factor(A.tocoo(), ordering=self._ordering, reuse_analysis=key == self._pattern)
+        self._pattern = key
 
     def solve(self, b):
-        return self._ctx.solve(b)
+        return np.asarray(self._ctx.solve(np.ascontiguousarray(b))).ravel()
 
 
 def make_solver(name: str = "auto"):
