@@ -63,6 +63,12 @@ def _limit_threads():
         threadpool_limits(1)
     except Exception:  # threadpoolctl is optional; the environment already says 1
         pass
+    try:
+        import numba
+
+        numba.set_num_threads(1)  # the cell kernel is parallel (prange)
+    except Exception:  # pragma: no cover
+        pass
 
 
 @contextlib.contextmanager
@@ -73,13 +79,43 @@ def _threadpool_limit():
     except ImportError:  # pragma: no cover - threadpoolctl comes with scikit-learn
         yield
         return
-    with threadpool_limits(1):
-        yield
+    try:  # load MKL (PARDISO) now, so that the limit below reaches it
+        import pypardiso  # noqa: F401
+    except Exception:
+        pass
+    numba_threads = None
+    try:
+        import numba
+
+        numba_threads = numba.get_num_threads()
+        numba.set_num_threads(1)
+    except Exception:  # pragma: no cover - numba is a dependency
+        pass
+    try:
+        with threadpool_limits(1):
+            yield
+    finally:
+        if numba_threads is not None:
+            numba.set_num_threads(numba_threads)
 
 
 def model_spec(model) -> dict:
     return {"name": model.name, "options": {f.name: getattr(model, f.name) for f in dataclasses.fields(model)
                                             if f.name != "name"}}
+
+
+@dataclass
+class Seed:
+    """A converged neighbour handed to the next solve of a chain: its state ``x`` and its
+    parameters (SI).  The bearing reads ``.x`` and ``.kappa`` (to continue in log kappa
+    from the neighbour if a direct Newton solve from it fails)."""
+
+    x: np.ndarray
+    kappa: float
+    width: float
+    speed: float
+    interference: float
+    index: int
 
 
 def solve_record(model, point: dict, initial) -> tuple[dict, object]:
@@ -109,7 +145,7 @@ def run_chain(model, run_dir: str, chain: list[int], points: list[dict], fields:
     if limit_threads:
         _limit_threads()
     out = []
-    state, seed_index = None, -1
+    seed = None
     for index, point in zip(chain, points):
         path = store.sample_path(run_dir, index)
         if os.path.exists(path):
@@ -119,16 +155,16 @@ def run_chain(model, run_dir: str, chain: list[int], points: list[dict], fields:
                 rec = None
             if rec is not None:
                 if rec["status"] == "ok" and rec["x"] is not None:
-                    state, seed_index = rec["x"], index
+                    seed = Seed(x=rec["x"], index=index, **point)
                 out.append((index, rec["status"]))
                 continue
-        rec, res = solve_record(model, point, state)
-        rec["seeded_from"] = seed_index if state is not None else -1
+        rec, res = solve_record(model, point, seed)
+        rec["seeded_from"] = -1 if seed is None else seed.index
         if res is not None:
             if fields:
                 f = res.fields()
                 rec["u"], rec["p"] = f["u"], f["p"]
-            state, seed_index = rec["x"], index
+            seed = Seed(x=rec["x"], index=index, **point)
         store.write_sample(run_dir, index, rec)
         out.append((index, rec["status"]))
     return out
@@ -222,7 +258,7 @@ def run_campaign(design: Design, model, run_dir: str, *, executor: str = "pool",
 
     try:
         if executor == "serial" or not payload:
-            with single_thread_environment(), _threadpool_limit():
+            with _threadpool_limit():
                 for ch, pts in payload:
                     run_chain(model, run_dir, ch, pts, fields, limit_threads=False)
                     refresh()

@@ -261,32 +261,30 @@ def make_design(kind: str, n=None, bounds=None, seed: int | None = 0, points: st
 def chains(design: Design, max_length: int = 6) -> list[list[int]]:
     """Order the samples into continuation chains (lists of sample indices).
 
-    Samples are binned on a g x g grid over (width, log10 speed) scaled to the
-    design bounds, g = ceil(sqrt(n / max_length)); each bin is sorted by
-    decreasing kappa (ties: width, speed, index) and cut into pieces of at most
-    ``max_length``.  Consecutive samples in a chain are close in width and speed
-    and step down in kappa, so each seeds the next.  The result depends only on
-    the design, never on the number of workers, so every executor computes the
-    same thing.  Chains are returned longest first (better load balance).
+    k = ceil(n / max_length) chains of near-equal size: the samples are split
+    into g = ceil(sqrt(k)) strips of equal count by width, each strip is sorted
+    by log speed and cut into equal pieces of at most ``max_length``, and each
+    piece is sorted by decreasing kappa (ties: width, speed, index).  Samples
+    of a chain are close in width and speed and step down in kappa, so each
+    seeds the next, and the number of cold starts is the number of chains.  The
+    result depends only on the design, never on the number of workers, so every
+    executor computes the same thing.  Chains are returned longest first.
     """
     n = len(design)
-    if n == 0:
-        return []
     if int(max_length) != max_length or max_length < 1:
         raise ParameterError(f"chain length = {max_length} is out of range: allowed integers >= 1")
-    g = max(1, math.ceil(math.sqrt(n / max_length)))
+    if n == 0:
+        return []
+    k = math.ceil(n / max_length)
+    g = min(k, math.ceil(math.sqrt(k)))
     with np.errstate(invalid="ignore", divide="ignore"):  # an impossible point (kappa <= 0) still gets a chain
-        u = np.clip(np.nan_to_num(to_unit(design.kappa, design.width, design.speed, design.bounds)), 0.0, 1.0)
-    cell_w = np.minimum((u[:, 1] * g).astype(int), g - 1)
-    cell_s = np.minimum((u[:, 2] * g).astype(int), g - 1)
-    # serpentine over the cells so that consecutive cells (and chains) are neighbours
-    cell = cell_w * g + np.where(cell_w % 2 == 0, cell_s, g - 1 - cell_s)
+        u = np.nan_to_num(to_unit(design.kappa, design.width, design.speed, design.bounds))
+    by_width = np.lexsort((np.arange(n), u[:, 2], u[:, 1]))
     out = []
-    for c in np.unique(cell):
-        idx = np.flatnonzero(cell == c)
-        order = np.lexsort((idx, design.speed[idx], design.width[idx], -design.kappa[idx]))
-        idx = idx[order]
-        pieces = math.ceil(idx.size / max_length)
-        out.extend(part.tolist() for part in np.array_split(idx, pieces))
+    for strip in np.array_split(by_width, g):
+        strip = strip[np.lexsort((strip, u[strip, 1], u[strip, 2]))]
+        for piece in np.array_split(strip, math.ceil(strip.size / max_length)):
+            order = np.lexsort((piece, design.speed[piece], design.width[piece], -design.kappa[piece]))
+            out.append(piece[order].tolist())
     out.sort(key=lambda ch: (-len(ch), ch[0]))
     return out

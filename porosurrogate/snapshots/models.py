@@ -52,7 +52,8 @@ BEARING_QOIS = {
     "peak_von_mises": ("Pa", "peak von Mises stress of the solid (Cauchy, effective)"),
     "min_gap": ("m", "minimum film gap"),
     "force_balance_residual": ("1", "relative global force balance residual (a check)"),
-    "total_load": ("N", "total wall load"),
+    "total_load": ("N", "total wall load (film + contact) along e_y"),
+    "backing_reaction": ("N", "reaction of the backing surface and sector cuts along e_y"),
 }
 # location QoIs: <quantity>_<coordinate>
 _LOCATION_UNITS = {"theta": ("rad", "angular position"), "r": ("m", "radial position"),
@@ -228,7 +229,7 @@ class ConfinedCompressionModel:
         atol = 1e-9 * self.load / sc.stress
         stats = NewtonStats()
         zero = np.zeros(prob.n)
-        guess = zero if initial is None else np.asarray(initial, float)
+        guess = zero if initial is None else np.asarray(getattr(initial, "x", initial), float)
         if guess.shape != zero.shape:
             raise ParameterError(f"initial state has {guess.size} entries: allowed {zero.size} (same mesh level)")
         cc.cells.set_time_step(storage, 1e-12 * times[1] / sc.time, zero)
