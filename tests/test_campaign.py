@@ -168,3 +168,24 @@ def test_cli_generate_resume_and_errors(tmp_path, capsys):
     assert err.count("\n") == 0 and "width bounds 0.0001:0.002 m" in err and "allowed" in err
     assert main(["generate", "--design", "sobol", "--out", out]) == 2
     assert "needs --n" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_bearing_serial_pool_and_dask_agree(tmp_path):
+    """Acceptance 1 on the real bearing (coarse mesh): two cold starts, two chains."""
+    from porosurrogate.snapshots.models import BearingModel
+
+    model = BearingModel(mesh="coarse")
+    design = Design(kappa=[1e-13, 1e-13], width=[3e-3, 4e-3], speed=[1.0, 2.0])
+    sets = {}
+    for ex in ("serial", "pool", "dask"):
+        rep = campaign.run_campaign(design, model, str(tmp_path / ex), executor=ex, workers=2, chain_length=1,
+                                    progress=False)
+        assert rep.ok == 2, store.combine(str(tmp_path / ex))["message"].values
+        sets[ex] = store.combine(str(tmp_path / ex))
+    names = store.qoi_names(sets["serial"])
+    assert "fluid_load_bs" in names and "min_gap" in names
+    for ex in ("pool", "dask"):
+        for q in names:
+            np.testing.assert_allclose(sets[ex][q].values, sets["serial"][q].values, rtol=1e-6,
+                                       atol=1e-9 * np.abs(sets["serial"][q].values).max(), err_msg=q)
