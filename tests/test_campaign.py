@@ -189,3 +189,23 @@ def test_bearing_serial_pool_and_dask_agree(tmp_path):
         for q in names:
             np.testing.assert_allclose(sets[ex][q].values, sets["serial"][q].values, rtol=1e-6,
                                        atol=1e-9 * np.abs(sets["serial"][q].values).max(), err_msg=q)
+
+
+class _DiesAtKappa(ConfinedCompressionModel):
+    """The cube model, but the worker process dies (as if killed by the OOM killer) at one kappa."""
+
+    def solve(self, point, initial=None):
+        if point["kappa"] == 2e-15:
+            os._exit(9)
+        return super().solve(point, initial)
+
+
+def test_dead_worker_is_reported_and_resume_completes(tmp_path):
+    design = Design(kappa=[1e-14, 2e-15, 3e-16, 4e-13], width=[3e-3, 4e-3, 5e-3, 6e-3], speed=[1, 1, 1, 1])
+    run = str(tmp_path / "run")
+    with pytest.raises(campaign.CampaignError, match="worker process died.*--resume"):
+        campaign.run_campaign(design, _DiesAtKappa(mesh="coarse", steps=3), run, executor="pool", workers=2,
+                              chain_length=1, progress=False)
+    assert 1 not in store.finished_samples(run)
+    rep = campaign.run_campaign(design, MODEL, run, executor="serial", chain_length=1, progress=False, resume=True)
+    assert rep.ok == 4

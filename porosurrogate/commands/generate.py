@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 
 from ..params import MESH_LEVELS, ParameterError, parse_overrides
 from .common import add_common_output, add_param_option, add_solver_option, report, write_json
@@ -93,8 +94,12 @@ def run(args) -> int:
     else:
         opts = dict(executor="pool" if args.workers > 1 else "serial", workers=args.workers)
     run_dir = args.run_dir or (os.path.splitext(args.out)[0] + ".run")
-    rep = campaign.run_campaign(design, model, run_dir, fields=args.fields, resume=args.resume,
-                                chain_length=args.chain_length, progress=not args.quiet, **opts)
+    try:
+        rep = campaign.run_campaign(design, model, run_dir, fields=args.fields, resume=args.resume,
+                                    chain_length=args.chain_length, progress=not args.quiet, **opts)
+    except campaign.CampaignError as exc:
+        print(f"porosurrogate generate: error: {exc}", file=sys.stderr)
+        return 1
     ds = store.combine(run_dir, args.out)
     info = store.summary(ds, args.out)
     if args.json:

@@ -38,6 +38,10 @@ THREAD_VARS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NU
 EXECUTORS = ("serial", "pool", "dask")
 
 
+class CampaignError(RuntimeError):
+    """The campaign machinery (not a solve) failed, e.g. a worker process died."""
+
+
 @contextlib.contextmanager
 def single_thread_environment():
     """Set the BLAS/OpenMP thread variables to 1 (inherited by spawned workers); restore after."""
@@ -266,10 +270,23 @@ def run_campaign(design: Design, model, run_dir: str, *, executor: str = "pool",
             import multiprocessing
             from concurrent.futures import ProcessPoolExecutor
 
-            with single_thread_environment(), ProcessPoolExecutor(
-                    max_workers=min(workers, len(payload)), mp_context=multiprocessing.get_context("spawn")) as pool:
+            from concurrent.futures.process import BrokenProcessPool
+
+            with single_thread_environment():
+                pool = ProcessPoolExecutor(max_workers=min(workers, len(payload)),
+                                           mp_context=multiprocessing.get_context("spawn"))
+            try:
                 futures = [pool.submit(run_chain, model, run_dir, ch, pts, fields) for ch, pts in payload]
                 _wait(futures, refresh)
+            except BrokenProcessPool:
+                pool.shutdown(wait=False, cancel_futures=True)
+                raise CampaignError(
+                    f"a worker process died (out of memory or killed?); the finished samples are kept in "
+                    f"{run_dir}: rerun with --resume") from None
+            except BaseException:
+                pool.shutdown(wait=False, cancel_futures=True)
+                raise
+            pool.shutdown()
         else:
             with single_thread_environment():
                 client, cluster = _client(workers, scheduler)
