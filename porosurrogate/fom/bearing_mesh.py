@@ -12,7 +12,9 @@ needs).  The wall is the plane y = R_o - delta, tangent to the ring at theta = 0
 
 Grading (where the pressure has boundary layers): in theta toward the contact
 (uniform cells over |theta| <= theta_f, then geometric growth to the cuts),
-in r toward the lubricating surface r = R_o, in zeta toward the side wall.
+in r toward both the lubricating surface r = R_o and the backing surface
+(Chebyshev clustering blended with a geometric grading toward R_o; the backing
+surface carries the stress integral of the force balance), in zeta toward the side wall.
 
 Named boundaries (facet indices): ``backing`` (r = R_i), ``lubricating``
 (r = R_o), ``symmetry`` (zeta = 0), ``side`` (zeta = 1), ``inflow``
@@ -36,9 +38,9 @@ from ..params import BearingGeometry, check_mesh_level
 #             cells through the thickness, cells across the half width,
 #             half-angle of the fine zone [deg], thickness end-cell ratio, width end-cell ratio)
 LEVELS = {
-    "coarse": (5, 4, 4, 4, 4.0, 3.0, 3.0),
-    "default": (11, 7, 8, 9, 4.0, 5.0, 5.0),
-    "fine": (15, 9, 11, 12, 4.0, 6.0, 6.0),
+    "coarse": (5, 4, 4, 4, 4.0, 2.0, 6.0),
+    "default": (11, 7, 8, 9, 4.0, 3.0, 10.0),
+    "fine": (15, 9, 11, 12, 4.0, 4.0, 14.0),
 }
 
 
@@ -71,10 +73,19 @@ def theta_points(level: str, sector_deg: float = 80.0) -> np.ndarray:
     return np.concatenate([-pos[::-1], pos[1:]])
 
 
+def _two_sided(n: int, ratio: float) -> np.ndarray:
+    """n + 1 points on [0, 1] clustered at both ends (Chebyshev-Lobatto), blended with a
+    geometric grading toward 1 when ratio > 1 (weight 1 - 1/ratio)."""
+    s = np.linspace(0.0, 1.0, n + 1)
+    cheb = 0.5 * (1.0 - np.cos(np.pi * s))
+    w = 0.5 * (1.0 - 1.0 / ratio)
+    return (1.0 - w) * cheb + w * _geometric(n, ratio)
+
+
 def _parametric(level: str, geometry: BearingGeometry, length: float):
     _, _, n_r, n_z, _, r_ratio, z_ratio = LEVELS[level]
     th = theta_points(level, geometry.sector_deg)
-    r = (geometry.inner_radius + geometry.thickness * _geometric(n_r, r_ratio)) / length
+    r = (geometry.inner_radius + geometry.thickness * _two_sided(n_r, r_ratio)) / length
     z = _geometric(n_z, z_ratio)
     m = MeshTet.init_tensor(th, r, z)
     ri, ro = geometry.inner_radius / length, geometry.outer_radius / length
