@@ -1,0 +1,88 @@
+"""``porosurrogate sweep``: bearing permeability sweep, one continuation chain per width (Figs. 5, 7)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..params import ParameterError, _check
+from .bearing import add_geometry_arguments, material_and_geometry
+from .common import add_common_output, report, write_json
+
+NAME = "sweep"
+HELP = "bearing loads against permeability for one or more widths (paper Figs. 5 and 7)"
+
+
+def add_arguments(p):
+    p.add_argument("--kappa-min", type=float, default=1e-16, help="smallest permeability [m^2] (default 1e-16)")
+    p.add_argument("--kappa-max", type=float, default=1e-13, help="largest permeability [m^2] (default 1e-13)")
+    p.add_argument("--n", type=int, default=7, help="number of log-spaced permeabilities (default 7)")
+    add_geometry_arguments(p, sweep=True)
+    add_common_output(p)
+
+
+def parse_widths(text: str) -> list[float]:
+    out = []
+    for item in str(text).split(","):
+        try:
+            out.append(float(item))
+        except ValueError:
+            raise ParameterError(f"--width {item!r} is not a number") from None
+    return out
+
+
+def run(args) -> int:
+    from ..fom.bearing import solve_bearing
+    from ..fom.newton import ConvergenceError
+
+    for name in ("kappa_min", "kappa_max"):
+        v = getattr(args, name)
+        if not math.isfinite(v) or v <= 0:
+            raise ParameterError(f"{name.replace('_', '-')} = {v} is out of range: allowed (0, inf) m^2")
+    if args.kappa_max < args.kappa_min:
+        raise ParameterError(f"kappa-max = {args.kappa_max:g} must be >= kappa-min = {args.kappa_min:g}")
+    if args.n < 1 or (args.n == 1 and args.kappa_max != args.kappa_min):
+        _check("n", args.n, 2 if args.kappa_max != args.kappa_min else 1, None, low_open=False)
+    widths = parse_widths(args.width)
+    kappas = np.logspace(math.log10(args.kappa_max), math.log10(args.kappa_min), args.n)  # descending chain
+    setups = [material_and_geometry(float(kappas[0]), args, w) for w in widths]  # validate all first
+    chains = []
+    from tqdm.auto import tqdm
+
+    bar = tqdm(total=len(widths) * len(kappas), desc="sweep", disable=args.quiet, leave=False)
+    try:
+        for (mat0, geo), w in zip(setups, widths):
+            prev, rows = None, []
+            for k in kappas:
+                sol = solve_bearing(mat0.replace(kappa=float(k)), geo, mesh=args.mesh, initial=prev,
+                                    solver=args.solver, progress=False,
+                                    model=None if prev is None else prev.model)
+                rows.append({"kappa": float(k), "qoi": sol.qoi, "solver": sol.stats})
+                prev = sol
+                bar.update()
+            chains.append({"width": w, "points": rows, "mesh": prev.mesh_info})
+    except ConvergenceError as exc:
+        bar.close()
+        print(f"porosurrogate sweep: solver failed: {exc}")
+        return 1
+    bar.close()
+    result = {"kappa": [float(k) for k in kappas], "widths": widths, "speed": args.speed,
+              "interference": args.interference, "mesh": args.mesh, "chains": chains,
+              "params": setups[0][0].to_dict()}
+    if args.json:
+        write_json(args.json, result)
+    if args.plot:
+        from ..fom.bearing_plots import plot_sweep
+
+        plot_sweep(result, args.plot)
+    lines = [f"sweep mesh={args.mesh}: kappa {args.kappa_max:.3g} .. {args.kappa_min:.3g} m^2, {len(kappas)} points"]
+    for ch in chains:
+        lines.append(f"  width {ch['width'] * 1e3:.3g} mm:  kappa  FLF_BS  FLF_LS  ratio_BS  ratio_LS  balance  iters")
+        for r in ch["points"]:
+            q = r["qoi"]
+            lines.append(f"    {r['kappa']:.2e}  {q['fluid_load_fraction_bs']:.3f}  {q['fluid_load_fraction_ls']:.3f}  "
+                         f"{q['fluid_solid_ratio_bs']:.3f}  {q['fluid_solid_ratio_ls']:.3f}  "
+                         f"{q['force_balance_residual']:.1e}  {r['solver']['newton_iterations']}")
+    report(args, "\n".join(lines))
+    return 0

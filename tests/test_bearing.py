@@ -1,0 +1,141 @@
+"""The steady rotating bearing: mesh map, consistent tangent, SUPG limit, continuation,
+force balance, drained limit and the permeability / width trends (coarse mesh)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from porosurrogate.fom.bearing import BearingModel, reference_mesh, solve_bearing
+from porosurrogate.fom.bearing_mesh import bearing_mesh
+from porosurrogate.params import BearingGeometry, ParameterError, preset
+
+
+@pytest.fixture(scope="module")
+def chain():
+    """kappa = 1e-15 from the start-up, then a neighbour at 2e-15 seeded by it (w = 3.5 mm)."""
+    g = BearingGeometry(width=3.5e-3)
+    s1 = solve_bearing(preset("bearing", kappa=1e-15), g, "coarse")
+    s2 = solve_bearing(preset("bearing", kappa=2e-15), g, "coarse", initial=s1)
+    return s1, s2
+
+
+def test_mesh_same_topology_for_every_width():
+    a = bearing_mesh("coarse", BearingGeometry(width=1.75e-3))
+    b = bearing_mesh("coarse", BearingGeometry(width=7e-3))
+    assert np.array_equal(a.t, b.t)
+    assert np.allclose(a.p[:2], b.p[:2]) and np.allclose(4.0 * a.p[2], b.p[2])
+    for name in ("backing", "lubricating", "symmetry", "side", "inflow", "outflow"):
+        assert np.array_equal(a.boundaries[name], b.boundaries[name]) and a.boundaries[name].size > 0
+    r = np.hypot(a.p[0], a.p[1])
+    assert np.isclose(r.min(), 98.0) and np.isclose(r.max(), 100.0)
+    pts, tets = reference_mesh("coarse")
+    assert pts.shape == (a.p.shape[1], 3) and tets.shape == (a.t.shape[1], 4)
+    assert np.isclose(pts[:, 2].max(), 1.0) and np.isclose(np.hypot(pts[:, 0], pts[:, 1]).max(), 0.1)
+    # graded toward the contact: the smallest theta cells are at theta = 0
+    th = np.unique(np.round(np.arctan2(a.p[0], a.p[1]), 12))
+    d = np.diff(th)
+    assert d[len(d) // 2] < 0.2 * d[0]
+
+
+def test_assembled_tangent_matches_finite_differences():
+    """Cells + film + contact, in contact, with pressure: the global Jacobian is consistent."""
+    m = BearingModel(preset("bearing", kappa=1e-15), BearingGeometry(), "coarse")
+    s = m.space
+    rng = np.random.default_rng(3)
+    X = s.nodes2_coordinates()
+    # a smooth compressive state near the contact plus random pressure, zero on fixed DOFs
+    x = np.zeros(s.n)
+    shape = np.exp(-(X[:, 0] / 4.0) ** 2) * (X[:, 1] - 98.0) / 2.0 * np.cos(np.arctan2(X[:, 0], X[:, 1]))
+    x[1: s.n_u: 3] = -0.1 * shape
+    x[s.n_u:] = 0.2 * rng.standard_normal(s.n_p)
+    x[m.fixed] = 0.0
+    m.set_wall(m.delta_target)
+    h = m.contact.gap(x)
+    assert (h < m.law.h_min).any()  # contact is active somewhere
+    r0, A = m.problem.evaluate(x)
+    dx = np.zeros(s.n)
+    dx[m.problem.free] = rng.standard_normal(m.problem.free.size) * 1e-3
+    eps = 1e-6
+    rp = m.problem.residual(x + eps * dx)
+    rm = m.problem.residual(x - eps * dx)
+    fd = ((rp - rm) / (2 * eps))[m.problem.free]
+    an = A @ dx[m.problem.free]
+    assert np.linalg.norm(fd - an) < 1e-5 * np.linalg.norm(an)
+
+
+def test_supg_vanishes_in_the_drained_limit():
+    m = BearingModel(preset("bearing", kappa=1e-11), BearingGeometry(), "coarse")
+    # tau relative to its convective limit h/(2|v|): -> Pe/3 -> 0 for large kappa
+    rel_drained = (m.cells.tau * 2 * m.vnorm / m.h_stream).max()
+    m.set_kappa(1e-17)
+    rel_undrained = (m.cells.tau * 2 * m.vnorm / m.h_stream).min()
+    assert rel_drained < 0.1 and rel_undrained > 0.5
+
+
+def test_continuation_force_balance_and_neighbour(chain):
+    s1, s2 = chain
+    for s in chain:
+        q = s.qoi
+        assert q["force_balance_residual"] < 0.01, q["force_balance_residual"]
+        assert q["total_load"] > 0 and q["solid_load_ls"] > 0 and q["solid_load_bs"] > 0
+        assert 0 < q["fluid_load_fraction_bs"] < 1 and 0 < q["fluid_load_fraction_ls"] < 1
+        # the penalty keeps the surfaces apart: the gap sits between the cap and h_min
+        assert 0.5e-6 < q["min_gap"] < 1e-6
+        assert q["peak_pressure"] > 0 > q["min_pressure"]
+        assert math.isclose(q["total_load"], q["fluid_load_ls"] + q["solid_load_ls"], rel_tol=1e-12)
+    assert s1.stats["continuation_steps"] >= 6  # out of contact, wall-in, four log-kappa steps
+    assert s2.stats["continuation_steps"] == 1  # a neighbour converges directly
+    assert s2.stats["newton_iterations"] < s1.stats["newton_iterations"] / 3
+    f = s1.fields()
+    assert f["u"].shape == (s1.model.space.n_nodes2, 3) and f["p"].shape == (s1.model.space.n_p,)
+    assert np.isclose(f["p"].max(), s1.qoi["peak_pressure"])
+    # higher permeability: less fluid load on the backing surface
+    assert s2.qoi["fluid_load_fraction_bs"] < s1.qoi["fluid_load_fraction_bs"]
+    js = s1.to_json()
+    assert set(js) == {"qoi", "params", "mesh", "solver"} and js["mesh"]["level"] == "coarse"
+    assert {"newton_iterations", "continuation_steps", "wall_time"} <= set(js["solver"])
+
+
+def test_drained_limit_matches_elastic_contact():
+    """kappa = 1e-11: fluid load fraction < 5% on both surfaces, solid load within 2% of a
+    purely elastic contact solve (p = 0, no film) on the same mesh (acceptance 3)."""
+    g = BearingGeometry(width=3.5e-3)
+    d = solve_bearing(preset("bearing", kappa=1e-11), g, "coarse")
+    e = solve_bearing(preset("bearing", kappa=1e-11), g, "coarse", elastic=True)
+    assert d.qoi["fluid_load_fraction_bs"] < 0.05 and d.qoi["fluid_load_fraction_ls"] < 0.05
+    for k in ("solid_load_bs", "solid_load_ls"):
+        assert abs(d.qoi[k] - e.qoi[k]) < 0.02 * e.qoi[k], (k, d.qoi[k], e.qoi[k])
+    assert e.qoi["fluid_load_ls"] == 0.0 and e.qoi["force_balance_residual"] < 0.01
+
+
+def test_bad_input():
+    g = BearingGeometry()
+    with pytest.raises(ParameterError):
+        solve_bearing(preset("bearing"), g, "medium")
+    with pytest.raises(ParameterError):
+        BearingGeometry(width=20e-3)
+    with pytest.raises(ParameterError):
+        preset("bearing", kappa=-1.0)
+    with pytest.raises(ParameterError):
+        solve_bearing(preset("bearing"), g, "coarse", initial=np.zeros(10))
+
+
+@pytest.mark.slow
+def test_kappa_trend_and_width_trend():
+    """w = 3.5 mm: the backing-surface fluid load fraction rises monotonically as kappa falls
+    from 1e-13 to 1e-16; at 1e-15 the fluid/solid ratio rises with width (acceptance 4)."""
+    g = BearingGeometry(width=3.5e-3)
+    kappas = 10.0 ** np.arange(-13.0, -16.01, -0.5)
+    prev, frac = None, []
+    for k in kappas:
+        prev = solve_bearing(preset("bearing", kappa=k), g, "coarse", initial=prev)
+        frac.append(prev.qoi["fluid_load_fraction_bs"])
+        assert prev.qoi["force_balance_residual"] < 0.01
+    assert np.all(np.diff(frac) > 0), frac
+    ratios = []
+    for w in (1.75e-3, 3.5e-3, 7e-3):
+        s = solve_bearing(preset("bearing", kappa=1e-15), BearingGeometry(width=w), "coarse")
+        ratios.append((s.qoi["fluid_solid_ratio_bs"], s.qoi["fluid_solid_ratio_ls"]))
+    ratios = np.array(ratios)
+    assert np.all(np.diff(ratios[:, 0]) > 0) and np.all(np.diff(ratios[:, 1]) > 0), ratios
