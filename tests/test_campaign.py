@@ -209,3 +209,42 @@ def test_dead_worker_is_reported_and_resume_completes(tmp_path):
     assert 1 not in store.finished_samples(run)
     rep = campaign.run_campaign(design, MODEL, run, executor="serial", chain_length=1, progress=False, resume=True)
     assert rep.ok == 4
+
+
+class _SeededSolvesFail(ConfinedCompressionModel):
+    """The cube model, but any solve started from a neighbour raises (as a far neighbour can
+    make the bearing's Newton iteration diverge); cold solves are the real model."""
+
+    def solve(self, point, initial=None):
+        if initial is not None:
+            from porosurrogate.fom.newton import ConvergenceError
+
+            raise ConvergenceError("continuation step 1 (from the neighbour): diverged", [1.0])
+        return super().solve(point, initial)
+
+
+def test_failed_seeded_solve_is_retried_cold_and_retry_failed(serial, tmp_path):
+    design, _, ref = serial
+    model = _SeededSolvesFail(mesh="coarse", steps=3)
+    rep = campaign.run_campaign(design, model, str(tmp_path / "cold"), executor="serial", chain_length=3,
+                                progress=False)
+    assert rep.ok == 10
+    ds = store.combine(str(tmp_path / "cold"))
+    assert (ds["seeded_from"].values == -1).all()
+    _assert_same(ds, ref)  # a cold start and a seeded start converge to the same solution
+    # without the cold retry the seeded samples fail; --resume --retry-failed then re-solves only those
+    run = str(tmp_path / "nocold")
+    rep = campaign.run_campaign(design, model, run, executor="serial", chain_length=3, progress=False,
+                                cold_retry=False)
+    n_first = len(design.kappa) - rep.failed
+    assert rep.failed == 10 - len(store.combine(run)["chain"].to_series().unique())
+    first = store.combine(run)
+    failed = first["status"].values == 1
+    assert all(str(m).startswith("ConvergenceError: continuation step 1") for m in first["message"].values[failed])
+    assert (first["seeded_from"].values[failed] >= 0).all() and (first["seeded_from"].values[~failed] == -1).all()
+    with pytest.raises(ParameterError, match="--retry-failed needs --resume"):
+        campaign.run_campaign(design, model, run, executor="serial", chain_length=3, retry_failed=True)
+    rep = campaign.run_campaign(design, model, run, executor="serial", chain_length=3, progress=False,
+                                resume=True, retry_failed=True)
+    assert rep.ok == 10 and rep.solved_now == 10 - n_first
+    _assert_same(store.combine(run), ref)

@@ -44,6 +44,10 @@ def add_arguments(p):
                    help="longest continuation chain (one task per chain; default 6)")
     p.add_argument("--run-dir", metavar="DIR", help="folder of per-sample records (default: OUT without .nc + '.run')")
     p.add_argument("--resume", action="store_true", help="continue the campaign in --run-dir, skipping finished samples")
+    p.add_argument("--retry-failed", action="store_true",
+                   help="with --resume: solve the samples recorded as failed again")
+    p.add_argument("--cold-retry", action=argparse.BooleanOptionalAction, default=True,
+                   help="retry a failed seeded solve from a cold start-up (default yes)")
     p.add_argument("--out", required=True, metavar="FILE.nc", help="the dataset to write (netCDF4)")
     add_param_option(p)
     add_solver_option(p)
@@ -96,7 +100,8 @@ def run(args) -> int:
     run_dir = args.run_dir or (os.path.splitext(args.out)[0] + ".run")
     try:
         rep = campaign.run_campaign(design, model, run_dir, fields=args.fields, resume=args.resume,
-                                    chain_length=args.chain_length, progress=not args.quiet, **opts)
+                                    chain_length=args.chain_length, progress=not args.quiet,
+                                    retry_failed=args.retry_failed, cold_retry=args.cold_retry, **opts)
     except campaign.CampaignError as exc:
         print(f"porosurrogate generate: error: {exc}", file=sys.stderr)
         return 1

@@ -140,12 +140,15 @@ def solve_record(model, point: dict, initial) -> tuple[dict, object]:
 
 
 def run_chain(model, run_dir: str, chain: list[int], points: list[dict], fields: bool,
-              limit_threads: bool = True) -> list[tuple[int, str]]:
+              limit_threads: bool = True, cold_retry: bool = True) -> list[tuple[int, str]]:
     """Solve one chain in order, writing each sample's record; returns [(index, status)].
 
     Samples already recorded in ``run_dir`` are not solved again; an ok record's
     stored state seeds the next sample exactly as in the run that wrote it.
-    ``limit_threads`` (in a worker process) sets one BLAS/OpenMP thread for good."""
+    ``cold_retry``: a seeded solve that fails is retried from a cold start
+    (``initial=None``); the record then has ``seeded_from = -1`` and its wall time
+    includes the failed attempt.  ``limit_threads`` (in a worker process) sets one
+    BLAS/OpenMP thread for good."""
     if limit_threads:
         _limit_threads()
     out = []
@@ -164,6 +167,11 @@ def run_chain(model, run_dir: str, chain: list[int], points: list[dict], fields:
                 continue
         rec, res = solve_record(model, point, seed)
         rec["seeded_from"] = -1 if seed is None else seed.index
+        if res is None and seed is not None and cold_retry:
+            spent = rec["wall_time"]
+            rec, res = solve_record(model, point, None)
+            rec["seeded_from"] = -1
+            rec["wall_time"] += spent
         if res is not None:
             if fields:
                 f = res.fields()
@@ -189,7 +197,8 @@ class CampaignReport:
         return dataclasses.asdict(self)
 
 
-def prepare_run_dir(run_dir: str, design: Design, model, fields: bool, chain_length: int, resume: bool) -> dict:
+def prepare_run_dir(run_dir: str, design: Design, model, fields: bool, chain_length: int, resume: bool,
+                    retry_failed: bool = False) -> dict:
     """Create the run folder, or check that it holds this campaign when resuming."""
     info = {
         "schema": store.SCHEMA, "schema_version": store.SCHEMA_VERSION,
@@ -211,6 +220,10 @@ def prepare_run_dir(run_dir: str, design: Design, model, fields: bool, chain_len
                     f"run folder {run_dir!r} holds a different campaign ({key} = {old.get(key)!r}, "
                     f"this one {info[key]!r}): resume with the same options or choose another --run-dir")
         store.clean_run_dir(run_dir)
+        if retry_failed:
+            for path in store.finished_samples(run_dir).values():
+                if store.read_sample(path)["status"] == "failed":
+                    os.remove(path)
         return old
     if os.path.isdir(run_dir) and store.finished_samples(run_dir):
         raise ParameterError(f"run folder {run_dir!r} has sample files but no {store.CAMPAIGN_FILE}: "
@@ -233,11 +246,14 @@ def _client(workers: int, scheduler: str | None):
 
 def run_campaign(design: Design, model, run_dir: str, *, executor: str = "pool", workers: int = 1,
                  scheduler: str | None = None, fields: bool = True, resume: bool = False,
-                 chain_length: int = 6, progress: bool = True) -> CampaignReport:
+                 chain_length: int = 6, progress: bool = True, retry_failed: bool = False,
+                 cold_retry: bool = True) -> CampaignReport:
     """Run (or resume) a campaign into ``run_dir``; see the module docstring.
 
     ``workers`` is the number of worker processes (pool or local dask cluster);
-    ``scheduler`` a dask scheduler address (``executor="dask"`` implied)."""
+    ``scheduler`` a dask scheduler address (``executor="dask"`` implied).
+    ``retry_failed`` (with ``resume``) solves the samples recorded as failed again;
+    ``cold_retry`` retries a failed seeded solve from a cold start (see ``run_chain``)."""
     from tqdm.auto import tqdm
 
     if scheduler:
@@ -247,7 +263,9 @@ def run_campaign(design: Design, model, run_dir: str, *, executor: str = "pool",
     if int(workers) != workers or workers < 1:
         raise ParameterError(f"workers = {workers} is out of range: allowed integers >= 1")
     t0 = time.perf_counter()
-    info = prepare_run_dir(run_dir, design, model, fields, chain_length, resume)
+    if retry_failed and not resume:
+        raise ParameterError("--retry-failed needs --resume (it re-solves the failed samples of a run folder)")
+    info = prepare_run_dir(run_dir, design, model, fields, chain_length, resume, retry_failed)
     n = len(design)
     done_before = set(store.finished_samples(run_dir))
     todo = [ch for ch in info["chains"] if not set(ch) <= done_before]
@@ -264,7 +282,7 @@ def run_campaign(design: Design, model, run_dir: str, *, executor: str = "pool",
         if executor == "serial" or not payload:
             with _threadpool_limit():
                 for ch, pts in payload:
-                    run_chain(model, run_dir, ch, pts, fields, limit_threads=False)
+                    run_chain(model, run_dir, ch, pts, fields, limit_threads=False, cold_retry=cold_retry)
                     refresh()
         elif executor == "pool":
             import multiprocessing
@@ -276,7 +294,8 @@ def run_campaign(design: Design, model, run_dir: str, *, executor: str = "pool",
                 pool = ProcessPoolExecutor(max_workers=min(workers, len(payload)),
                                            mp_context=multiprocessing.get_context("spawn"))
             try:
-                futures = [pool.submit(run_chain, model, run_dir, ch, pts, fields) for ch, pts in payload]
+                futures = [pool.submit(run_chain, model, run_dir, ch, pts, fields, True, cold_retry)
+                           for ch, pts in payload]
                 _wait(futures, refresh)
             except BrokenProcessPool:
                 pool.shutdown(wait=False, cancel_futures=True)
@@ -291,7 +310,7 @@ def run_campaign(design: Design, model, run_dir: str, *, executor: str = "pool",
             with single_thread_environment():
                 client, cluster = _client(workers, scheduler)
             try:
-                futures = [client.submit(run_chain, model, run_dir, ch, pts, fields, pure=False)
+                futures = [client.submit(run_chain, model, run_dir, ch, pts, fields, True, cold_retry, pure=False)
                            for ch, pts in payload]
                 _wait(futures, refresh)
             finally:
