@@ -123,3 +123,45 @@ def test_export_vtu(dataset, tmp_path, capsys):
     assert main(["dataset", "export", path, "--sample", "2", "--vtu", out]) == 2  # the failed sample
     assert main(["dataset", "export", path, "--sample", "9", "--vtu", out]) == 2
     assert "allowed 0 .. 3" in capsys.readouterr().err
+
+
+DATASETS = os.path.join(os.path.dirname(__file__), "..", "datasets")
+
+
+@pytest.mark.parametrize("name", ["bearing_train.nc", "bearing_test.nc"])
+def test_shipped_datasets_load(name):
+    """The shipped bearing datasets (datasets/README.md) are valid schema-1 files with fields."""
+    ds = store.open_dataset(os.path.join(DATASETS, name))
+    assert ds.attrs["model"] == "bearing" and ds.attrs["mesh_level"] == "coarse"
+    ok = ds["status"].values == 0
+    assert ok.sum() >= 0.75 * ds.sizes["sample"]
+    assert (ds["status"].values != 2).all()  # every sample was run
+    for v in ds.variables.values():
+        assert "units" in v.attrs and "long_name" in v.attrs
+    # fields on the coarse reference mesh, finite for every converged sample
+    from porosurrogate.fom.bearing import reference_mesh
+
+    points, tets = reference_mesh("coarse")
+    assert ds.sizes["vertex"] == points.shape[0] and ds.sizes["cell"] == tets.shape[0]
+    np.testing.assert_array_equal(np.sort(ds["mesh_cells"].values[:, :4], axis=1), np.sort(tets, axis=1))
+    np.testing.assert_allclose(ds["mesh_nodes"].values[: points.shape[0]], points, rtol=0, atol=1e-15)
+    assert np.isfinite(ds["u"].values[ok]).all() and np.isfinite(ds["p"].values[ok]).all()
+    # inside the design bounds of DESIGN.md section 3
+    assert ds["kappa"].min() >= 1e-17 and ds["kappa"].max() <= 1e-12
+    assert ds["width"].min() >= 1.5e-3 and ds["width"].max() <= 8e-3
+    frac = ds["fluid_load_fraction_bs"].values[ok]
+    assert ((frac >= 0) & (frac <= 1)).all()
+
+
+def test_bearing_reference_mesh_matches_the_solver_numbering():
+    """The stored reference mesh, mapped to a width, is the solver's P2 node set in its numbering."""
+    from porosurrogate.fom import bearing
+    from porosurrogate.params import BearingGeometry, preset
+    from porosurrogate.snapshots.models import BearingModel
+
+    fom = bearing.BearingModel(preset("bearing"), BearingGeometry(width=5e-3), "coarse")
+    ref = BearingModel(mesh="coarse").reference_mesh()
+    mapped = BearingModel(mesh="coarse").physical_nodes(ref["nodes"], 5e-3)
+    np.testing.assert_allclose(mapped, fom.space.nodes2_coordinates() * fom.scales.length, rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(ref["cells"], fom.space.basis_u.element_dofs.T)
+    assert ref["n_vertices"] == fom.space.n_p
