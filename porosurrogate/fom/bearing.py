@@ -75,11 +75,12 @@ class BearingOptions:
     film_eps: float = 0.05e-6  # smoothing thickness of the film conductance [m]
     start_gap: float = 2e-6  # wall offset out of contact at the start [m]
     kappa_start: float = 1e-13  # permeability of the wall-in [m^2]
-    kappa_step: float = 0.5  # largest log10 kappa step [decades]
+    kappa_step: float = 1.0  # largest log10 kappa step [decades]
     wall_first: float = 1.0  # first wall step, fraction of delta (halved on failure)
     wall_max: float = 1.0  # largest wall step, fraction of delta
-    max_decades: float = 8.0  # penalty-pressure change per Newton iteration [decades] (the cap
-    # already bounds the overshoot; tighter limits cost iterations, docs/theory_bearing.md)
+    max_decades: float | None = None  # limit of the penalty-pressure change per Newton iteration
+    # [decades]; None = off: the cap already bounds the overshoot and every limit tried (2, 4, 8)
+    # cost iterations (docs/theory_bearing.md)
     rtol: float = 1e-10  # relative to r_ref
     atol: float = 1e-10  # nondimensional residual norm
     r_ref: float = 1.0  # reference residual norm: a nodal force G L^2 / a flux L^3/T
@@ -217,7 +218,8 @@ class BearingModel:
     def newton(self, x0, solver, label, stats: NewtonStats):
         opt = self.options
         x, st = newton(self.problem, x0, solver, rtol=opt.rtol, atol=opt.atol, max_iter=opt.max_iter, r_ref=opt.r_ref,
-                       step_limit=self.step_limit, max_halvings=10, label=label)
+                       step_limit=None if opt.max_decades is None else self.step_limit, max_halvings=10,
+                       label=label)
         stats.add(st)
         return x
 

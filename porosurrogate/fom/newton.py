@@ -100,10 +100,12 @@ def newton(problem, x0: np.ndarray, solver, rtol: float = 1e-9, atol: float = 1e
         dx[free] = dx_free
         small_step = np.abs(dx_free).max() <= xtol * max(np.abs(x).max(), 1e-300)
         step = 1.0 if step_limit is None else float(step_limit(x, dx))
-        for _ in range(max_halvings + 1):
+        for k in range(max_halvings + 1):
             xt = x + step * dx
             t0 = time.perf_counter()
-            rt, At = problem.evaluate(xt)
+            # the tangent is assembled with the first trial only; a halved trial is
+            # checked on the residual alone and the tangent assembled once accepted
+            rt, At = problem.evaluate(xt, want_matrix=(k == 0))
             stats.assembly_seconds += time.perf_counter() - t0
             nt = float(np.linalg.norm(rt[free]))
             if np.isfinite(nt) and (nt < norm or nt <= tol or small_step):
@@ -120,6 +122,10 @@ def newton(problem, x0: np.ndarray, solver, rtol: float = 1e-9, atol: float = 1e
         stats.iterations += 1
         if not (nt < norm or nt <= tol or small_step):
             break  # stagnated at the round-off floor
+        if At is None and not small_step and nt > tol:
+            t0 = time.perf_counter()
+            rt, At = problem.evaluate(xt)
+            stats.assembly_seconds += time.perf_counter() - t0
         x, r, A, norm = xt, rt, At, nt
         stats.history.append(norm)
         if small_step:
