@@ -1,8 +1,11 @@
 """Campaign throughput: samples per hour with 1 and 2 local worker processes.
 
-    python bench/campaign.py                      # bearing FOM at mesh "coarse" if available
-    python bench/campaign.py --model confined-compression --mesh default --n 12
+    python bench/campaign.py            # confined-compression FOM, mesh "default", 12 samples
+    python bench/campaign.py --model bearing --n 8 --bounds kappa=1e-14:1e-12
 
+The default model has the same cost for every sample, so the ratio measures the
+runner, not the load balance of a design; the bearing's cost varies a lot between
+samples (cold start-up, low kappa), so its ratio also depends on the chains.
 Both runs use the process-pool executor (one BLAS thread per worker) on the same
 design, from process start-up to the last sample written, so pool start-up is
 counted against both.  The load average before each run is printed: on a shared
@@ -26,8 +29,9 @@ def main(argv=None) -> int:
     from porosurrogate.snapshots.models import MODELS, make_model
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--model", choices=list(MODELS), default=None,
-                   help="default: bearing if porosurrogate.fom.bearing imports, else confined-compression")
+    p.add_argument("--model", choices=list(MODELS), default="confined-compression",
+                   help="full-order model (default confined-compression)")
+    p.add_argument("--bounds", action="append", default=[], metavar="NAME=LO:HI", help="design bounds (SI)")
     p.add_argument("--mesh", default=None, help="mesh level (default: coarse for the bearing, default for the cube)")
     p.add_argument("--n", type=int, default=None, help="samples (default 8 bearing, 12 cube)")
     p.add_argument("--steps", type=int, default=6, help="time steps of the confined-compression model")
@@ -36,14 +40,9 @@ def main(argv=None) -> int:
     p.add_argument("--json", metavar="PATH", help="write the figures as JSON")
     args = p.parse_args(argv)
 
-    name = args.model
-    if name is None:
-        try:
-            import porosurrogate.fom.bearing  # noqa: F401
+    from porosurrogate.snapshots.design import parse_bounds
 
-            name = "bearing"
-        except ImportError:
-            name = "confined-compression"
+    name = args.model
     if name == "bearing":
         model = make_model(name, mesh=args.mesh or "coarse")
         n = args.n or 8
@@ -51,7 +50,7 @@ def main(argv=None) -> int:
         model = make_model(name, mesh=args.mesh or "default", steps=args.steps)
         n = args.n or 12
     chain_length = args.chain_length or max(1, n // 4)
-    design = sobol(n, seed=args.seed)
+    design = sobol(n, bounds=parse_bounds(args.bounds), seed=args.seed)
     rows = []
     work = tempfile.mkdtemp(prefix="bench-campaign-")
     try:
