@@ -81,12 +81,14 @@ class BearingOptions:
     max_decades: float | None = None  # limit of the penalty-pressure change per Newton iteration
     # [decades]; None = off: the cap already bounds the overshoot and every limit tried (2, 4, 8)
     # cost iterations (docs/theory_bearing.md)
-    rtol: float = 1e-10  # relative to r_ref
-    atol: float = 1e-10  # nondimensional residual norm
+    rtol: float = 1e-8  # relative to r_ref
+    atol: float = 1e-8  # nondimensional residual norm (a nodal force of 3e-10 N)
+    stagnation: float = 1e-5  # accept a round-off floor below stagnation * r_ref
     r_ref: float = 1.0  # reference residual norm: a nodal force G L^2 / a flux L^3/T
     max_iter: int = 60
     grow_below: int = 15  # a step converged in fewer iterations lets the next grow 1.5x
     max_halvings: int = 6  # of a continuation step
+    reuse: float | None = None  # modified Newton (newton(reuse=...)); off: measured slower here
     contact: Contact = field(default_factory=Contact)
 
 
@@ -218,7 +220,8 @@ class BearingModel:
     def newton(self, x0, solver, label, stats: NewtonStats):
         opt = self.options
         x, st = newton(self.problem, x0, solver, rtol=opt.rtol, atol=opt.atol, max_iter=opt.max_iter, r_ref=opt.r_ref,
-                       step_limit=None if opt.max_decades is None else self.step_limit, max_halvings=10,
+                       step_limit=None if opt.max_decades is None else self.step_limit, max_halvings=10, reuse=opt.reuse,
+                       stagnation=opt.stagnation,
                        label=label)
         stats.add(st)
         return x

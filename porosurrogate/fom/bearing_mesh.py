@@ -12,9 +12,9 @@ needs).  The wall is the plane y = R_o - delta, tangent to the ring at theta = 0
 
 Grading (where the pressure has boundary layers): in theta toward the contact
 (uniform cells over |theta| <= theta_f, then geometric growth to the cuts),
-in r toward both the lubricating surface r = R_o and the backing surface
-(Chebyshev clustering blended with a geometric grading toward R_o; the backing
-surface carries the stress integral of the force balance), in zeta toward the side wall.
+in r geometrically toward the lubricating surface r = R_o (where the surface open
+to the bath has a drainage boundary layer of thickness ~ sqrt(c_v L/U)) with a halved
+cell at the backing surface (the stress integral of the force balance), in zeta toward the side wall.
 
 Named boundaries (facet indices): ``backing`` (r = R_i), ``lubricating``
 (r = R_o), ``symmetry`` (zeta = 0), ``side`` (zeta = 1), ``inflow``
@@ -38,9 +38,9 @@ from ..params import BearingGeometry, check_mesh_level
 #             cells through the thickness, cells across the half width,
 #             half-angle of the fine zone [deg], thickness end-cell ratio, width end-cell ratio)
 LEVELS = {
-    "coarse": (5, 4, 4, 4, 4.0, 2.0, 6.0),
-    "default": (11, 7, 8, 9, 4.0, 3.0, 10.0),
-    "fine": (15, 9, 11, 12, 4.0, 4.0, 14.0),
+    "coarse": (5, 4, 6, 5, 4.0, 40.0, 20.0),
+    "default": (10, 6, 9, 8, 4.0, 80.0, 40.0),
+    "fine": (14, 8, 12, 11, 4.0, 120.0, 60.0),
 }
 
 
@@ -74,12 +74,14 @@ def theta_points(level: str, sector_deg: float = 80.0) -> np.ndarray:
 
 
 def _two_sided(n: int, ratio: float) -> np.ndarray:
-    """n + 1 points on [0, 1] clustered at both ends (Chebyshev-Lobatto), blended with a
-    geometric grading toward 1 when ratio > 1 (weight 1 - 1/ratio)."""
-    s = np.linspace(0.0, 1.0, n + 1)
-    cheb = 0.5 * (1.0 - np.cos(np.pi * s))
-    w = 0.5 * (1.0 - 1.0 / ratio)
-    return (1.0 - w) * cheb + w * _geometric(n, ratio)
+    """n + 1 points on [0, 1]: geometric cells shrinking toward 1 (largest/smallest = ratio),
+    with the cell at 0 halved (the backing surface carries the stress integral of the
+    force-balance check and the clamped/free corner with the side wall)."""
+    if n < 3:
+        return _geometric(n, ratio)
+    q = ratio ** (1.0 / (n - 2))
+    h = np.concatenate([[0.5 * q ** (n - 2)], q ** np.arange(n - 1)[::-1]])
+    return np.concatenate([[0.0], np.cumsum(h) / h.sum()])
 
 
 def _parametric(level: str, geometry: BearingGeometry, length: float):

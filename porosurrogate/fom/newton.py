@@ -48,8 +48,15 @@ class NewtonStats:
 
 
 def newton(problem, x0: np.ndarray, solver, rtol: float = 1e-9, atol: float = 1e-14, max_iter: int = 25,
-           r_ref: float | None = None, xtol: float = 1e-11, stagnation: float = 1e-6, increment=None, step_limit=None, max_halvings: int = 8, label: str = "") -> tuple:
+           r_ref: float | None = None, xtol: float = 1e-11, stagnation: float = 1e-6, increment=None, step_limit=None, max_halvings: int = 8, label: str = "",
+           reuse: float | None = None) -> tuple:
     """Solve problem.evaluate(x) = 0 on free DOFs from x0 (fixed DOFs kept).
+
+    ``reuse`` (modified Newton, off by default): after a step that reduced the
+    residual norm by at least this factor, the next correction reuses the last
+    factorisation (no tangent assembly, no factorisation); such a chord step is
+    kept if it too reduces the norm by ``reuse``, otherwise the tangent is
+    assembled at the current iterate and a full Newton step taken.
 
     Returns (x, NewtonStats).  Raises ConvergenceError naming ``label``.
     """
@@ -81,6 +88,7 @@ def newton(problem, x0: np.ndarray, solver, rtol: float = 1e-9, atol: float = 1e
     ref = max(norm, ref_predictor) if r_ref is None else r_ref
     tol = max(rtol * ref, atol)
     stats.history.append(norm)
+    chord = False  # next correction from the last factorisation (modified Newton)
     while norm > tol:
         if stats.iterations >= max_iter:
             raise ConvergenceError(
@@ -89,6 +97,27 @@ def newton(problem, x0: np.ndarray, solver, rtol: float = 1e-9, atol: float = 1e
                 + ", ".join(f"{h:.2e}" for h in stats.history) + ")",
                 stats.history,
             )
+        if chord:
+            t0 = time.perf_counter()
+            dx_free = solver.solve(-r[free])
+            stats.solve_seconds += time.perf_counter() - t0
+            dx = np.zeros_like(x)
+            dx[free] = dx_free
+            step = 1.0 if step_limit is None else float(step_limit(x, dx))
+            t0 = time.perf_counter()
+            rt, _ = problem.evaluate(x + step * dx, want_matrix=False)
+            stats.assembly_seconds += time.perf_counter() - t0
+            nt = float(np.linalg.norm(rt[free]))
+            chord = False
+            if np.all(np.isfinite(dx_free)) and np.isfinite(nt) and nt <= reuse * norm:
+                stats.iterations += 1
+                x, r, norm = x + step * dx, rt, nt
+                stats.history.append(norm)
+                chord = True
+                continue
+            t0 = time.perf_counter()
+            r, A = problem.evaluate(x)
+            stats.assembly_seconds += time.perf_counter() - t0
         t0 = time.perf_counter()
         solver.factorize(A)
         dx_free = solver.solve(-r[free])
@@ -105,7 +134,7 @@ def newton(problem, x0: np.ndarray, solver, rtol: float = 1e-9, atol: float = 1e
             t0 = time.perf_counter()
             # the tangent is assembled with the first trial only; a halved trial is
             # checked on the residual alone and the tangent assembled once accepted
-            rt, At = problem.evaluate(xt, want_matrix=(k == 0))
+            rt, At = problem.evaluate(xt, want_matrix=(k == 0 and reuse is None))
             stats.assembly_seconds += time.perf_counter() - t0
             nt = float(np.linalg.norm(rt[free]))
             if np.isfinite(nt) and (nt < norm or nt <= tol or small_step):
@@ -122,7 +151,9 @@ def newton(problem, x0: np.ndarray, solver, rtol: float = 1e-9, atol: float = 1e
         stats.iterations += 1
         if not (nt < norm or nt <= tol or small_step):
             break  # stagnated at the round-off floor
-        if At is None and not small_step and nt > tol:
+        if reuse is not None and nt <= reuse * norm and not small_step:
+            chord = True  # good progress: try the same factorisation next
+        elif At is None and not small_step and nt > tol:
             t0 = time.perf_counter()
             rt, At = problem.evaluate(xt)
             stats.assembly_seconds += time.perf_counter() - t0

@@ -1,0 +1,120 @@
+"""Benchmark of the bearing full-order model, one table row per mesh level.
+
+For every level (each in its own subprocess, so peak memory is per level):
+  * a solve from the start of the continuation (kappa = 1e-13 out of contact, wall-in,
+    log kappa down) to the target kappa (default 1e-15, w = 3.5 mm, Omega = 1 rad/s);
+  * one continuation step from that solution to a neighbour (kappa * 10^-0.1), the cost a
+    campaign pays per sample.
+Printed: DOFs, Newton iterations, factorisations, assembly s, linear-solve s, total s,
+seconds per Newton iteration and the assembly share of it, peak RSS; then the load QoIs per
+level and, with three or more levels, a Richardson extrapolation of each load QoI in
+h = DOFs^(-1/3) (observed order from the three finest levels) and the relative distance of
+each level to the extrapolated value.
+
+    python bench/bearing.py [--levels coarse default fine] [--kappa 1e-15] [--width 3.5e-3] [--json out.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import resource
+import subprocess
+import sys
+import time
+
+LOADS = ("fluid_load_bs", "solid_load_bs", "fluid_load_ls", "solid_load_ls", "total_load", "peak_pressure")
+
+
+def run_level(level: str, kappa: float, width: float) -> dict:
+    from porosurrogate.fom.bearing import solve_bearing
+    from porosurrogate.params import BearingGeometry, preset
+
+    g = BearingGeometry(width=width)
+    t0 = time.perf_counter()
+    s = solve_bearing(preset("bearing", kappa=kappa), g, level)
+    t_full = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    n = solve_bearing(preset("bearing", kappa=kappa * 10 ** -0.1), g, level, initial=s)
+    t_nb = time.perf_counter() - t0
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6  # kB -> GB on Linux
+    return {"level": level, "dofs": s.mesh_info["dofs"], "full": dict(s.stats, wall_time=t_full),
+            "neighbour": dict(n.stats, wall_time=t_nb), "peak_rss_gb": peak, "qoi": s.qoi}
+
+
+def richardson(h, q):
+    """q(h) = q0 + C h^p through the three finest points (h descending): (q0, p)."""
+    (h1, q1), (h2, q2), (h3, q3) = sorted(zip(h, q), reverse=True)[-3:]
+    d12, d23 = q1 - q2, q2 - q3
+    if d12 == 0 or d23 == 0 or d12 * d23 < 0:
+        return q3, float("nan")
+
+    def f(p):  # (q1 - q2)/(q2 - q3) = (h1^p - h2^p)/(h2^p - h3^p)
+        return (h1**p - h2**p) / (h2**p - h3**p) - d12 / d23
+
+    lo, hi = 0.05, 8.0
+    if f(lo) * f(hi) > 0:
+        return q3, float("nan")
+    for _ in range(100):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if f(lo) * f(mid) > 0 else (lo, mid)
+    p = 0.5 * (lo + hi)
+    C = d23 / (h2**p - h3**p)
+    return q3 - C * h3**p, p
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--levels", nargs="+", default=["coarse", "default"])
+    ap.add_argument("--kappa", type=float, default=1e-15)
+    ap.add_argument("--width", type=float, default=3.5e-3)
+    ap.add_argument("--json", help="also write the raw results as JSON")
+    ap.add_argument("--_child", help=argparse.SUPPRESS)
+    a = ap.parse_args(argv)
+    if a._child:
+        print(json.dumps(run_level(a._child, a.kappa, a.width)))
+        return 0
+    rows = []
+    for lev in a.levels:
+        out = subprocess.run([sys.executable, __file__, "--_child", lev, "--kappa", str(a.kappa), "--width",
+                              str(a.width)], capture_output=True, text=True, env=dict(os.environ))
+        if out.returncode != 0:
+            print(f"{lev}: failed\n{out.stderr[-2000:]}")
+            continue
+        rows.append(json.loads(out.stdout.strip().splitlines()[-1]))
+    print(f"bearing benchmark: kappa = {a.kappa:g} m^2, w = {a.width * 1e3:g} mm, Omega = 1 rad/s")
+    hdr = (f"{'level':8s} {'DOFs':>7s} | {'solve':6s} {'iters':>5s} {'facts':>5s} {'steps':>5s} {'asm s':>7s} "
+           f"{'lin s':>7s} {'total s':>8s} {'s/iter':>6s} {'asm/it':>6s} | {'neighbour':9s} {'iters':>5s} "
+           f"{'total s':>7s} | {'peak GB':>7s}")
+    print(hdr)
+    for r in rows:
+        f, nb = r["full"], r["neighbour"]
+        it = max(f["newton_iterations"], 1)
+        per = (f["assembly_seconds"] + f["solve_seconds"]) / it
+        print(f"{r['level']:8s} {r['dofs']:7d} | {'start':6s} {f['newton_iterations']:5d} {f['factorizations']:5d} "
+              f"{f['continuation_steps']:5d} {f['assembly_seconds']:7.1f} {f['solve_seconds']:7.1f} "
+              f"{f['wall_time']:8.1f} {per:6.2f} {f['assembly_seconds'] / it / max(per, 1e-12):6.2f} | "
+              f"{'':9s} {nb['newton_iterations']:5d} {nb['wall_time']:7.1f} | {r['peak_rss_gb']:7.2f}")
+    print()
+    print(f"{'QoI':24s} " + " ".join(f"{r['level']:>12s}" for r in rows))
+    for k in LOADS + ("force_balance_residual",):
+        print(f"{k:24s} " + " ".join(f"{r['qoi'][k]:12.5g}" for r in rows))
+    if len(rows) >= 3:
+        print("\nRichardson extrapolation in h = DOFs^(-1/3) (three finest levels):")
+        h = [r["dofs"] ** (-1.0 / 3.0) for r in rows]
+        for k in LOADS:
+            q = [r["qoi"][k] for r in rows]
+            q0, p = richardson(h, q)
+            rel = " ".join(f"{abs(v - q0) / abs(q0):10.2%}" for v in q)
+            print(f"{k:24s} extrapolated {q0:12.5g}  order {p:5.2f}  distance per level {rel}")
+    if a.json:
+        with open(a.json + ".tmp", "w") as fh:
+            json.dump(rows, fh, indent=1)
+        os.replace(a.json + ".tmp", a.json)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
