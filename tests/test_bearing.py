@@ -139,3 +139,56 @@ def test_kappa_trend_and_width_trend():
         ratios.append((s.qoi["fluid_solid_ratio_bs"], s.qoi["fluid_solid_ratio_ls"]))
     ratios = np.array(ratios)
     assert np.all(np.diff(ratios[:, 0]) > 0) and np.all(np.diff(ratios[:, 1]) > 0), ratios
+
+
+# ---- command line -------------------------------------------------------------------
+def _cli(*args):
+    import subprocess
+    import sys
+
+    return subprocess.run([sys.executable, "-m", "porosurrogate.cli", *args], capture_output=True, text=True)
+
+
+@pytest.mark.parametrize("args,fragment", [
+    (["bearing", "--kappa", "-1"], "kappa = -1"),
+    (["bearing", "--kappa", "0"], "kappa = 0"),
+    (["bearing", "--kappa", "nan"], "kappa = nan"),
+    (["bearing", "--kappa", "1e-15", "--width", "0.02"], "width = 0.02"),
+    (["bearing", "--kappa", "1e-15", "--speed", "0"], "speed = 0"),
+    (["bearing", "--kappa", "1e-15", "--interference=-1e-4"], "interference = -0.0001"),
+    (["bearing", "--kappa", "1e-15", "--mesh", "huge"], "mesh = 'huge'"),
+    (["bearing", "--kappa", "1e-15", "--param", "alpha=2"], "alpha = 2"),
+    (["sweep", "--kappa-min=-1e-16"], "kappa-min = -1e-16"),
+    (["sweep", "--width", "1e-3,0.5"], "width = 0.5"),
+    (["sweep", "--mesh", "huge"], "mesh = 'huge'"),
+])
+def test_cli_bad_input_is_one_line_and_exit_status_2(args, fragment, tmp_path):
+    target = tmp_path / "out.json"
+    target.write_text("keep")
+    out = _cli(*args, "--json", str(target))
+    assert out.returncode == 2, out.stderr
+    assert fragment in out.stderr and len(out.stderr.strip().splitlines()) == 1
+    assert target.read_text() == "keep"  # existing files untouched
+
+
+@pytest.mark.slow
+def test_cli_bearing_json_vtu_plot_and_sweep(tmp_path):
+    import json
+
+    import meshio
+
+    j, v, p = tmp_path / "b.json", tmp_path / "b.vtu", tmp_path / "b.png"
+    out = _cli("bearing", "--kappa", "1e-13", "--width", "3.5e-3", "--speed", "1", "--json", str(j),
+               "--vtu", str(v), "--plot", str(p), "--quiet")
+    assert out.returncode == 0, out.stderr
+    data = json.loads(j.read_text())
+    assert set(data) == {"qoi", "params", "mesh", "solver"} and data["qoi"]["force_balance_residual"] < 0.01
+    mesh = meshio.read(v)
+    assert {"u", "p"} <= set(mesh.point_data) and {"J", "von_mises", "gap", "film_pressure"} <= set(mesh.cell_data)
+    assert p.stat().st_size > 10_000
+    s = tmp_path / "s.json"
+    out = _cli("sweep", "--kappa-min", "1e-16", "--kappa-max", "1e-13", "--n", "7", "--width", "3.5e-3",
+               "--json", str(s), "--plot", str(tmp_path / "s.png"), "--quiet")
+    assert out.returncode == 0, out.stderr
+    sw = json.loads(s.read_text())
+    assert len(sw["chains"]) == 1 and len(sw["chains"][0]["points"]) == 7
