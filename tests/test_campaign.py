@@ -248,3 +248,25 @@ def test_failed_seeded_solve_is_retried_cold_and_retry_failed(serial, tmp_path):
                                 resume=True, retry_failed=True)
     assert rep.ok == 10 and rep.solved_now == 10 - n_first
     _assert_same(store.combine(run), ref)
+
+
+def test_sample_timeout_is_recorded_and_the_chain_goes_on(tmp_path):
+    # sample 0 (kappa largest, first of the chain) is a long relaxation on the default cube mesh
+    # (~50 Newton solves); with a 0.3 s budget it is stopped; the cheap coarse samples are not
+    slow = ConfinedCompressionModel(mesh="default", steps=40)
+    design = Design(kappa=[1e-13, 1e-14], width=[3e-3, 3e-3], speed=[1.0, 1.0])
+    t0 = time.perf_counter()
+    rep = campaign.run_campaign(design, slow, str(tmp_path / "run"), executor="serial", progress=False,
+                                sample_timeout=0.3, chain_length=2)
+    ds = store.combine(str(tmp_path / "run"))
+    np.testing.assert_array_equal(ds["status"].values, [1, 1])
+    assert str(ds["message"].values[0]).startswith("SampleTimeout: the solve exceeded the time budget of 0.3 s")
+    assert time.perf_counter() - t0 < 10
+    assert (ds["wall_time"].values < 2.0).all()
+    rep = campaign.run_campaign(design, MODEL, str(tmp_path / "ok"), executor="pool", workers=2,
+                                progress=False, sample_timeout=60, chain_length=1)
+    assert rep.ok == 2
+    assert campaign.call_with_timeout(lambda: 7, 0.05) == 7
+    time.sleep(0.1)  # the disarmed watchdog must not fire afterwards
+    with pytest.raises(ParameterError, match="sample timeout = -1 s"):
+        campaign.run_campaign(design, MODEL, str(tmp_path / "bad"), executor="serial", sample_timeout=-1)

@@ -48,6 +48,9 @@ def add_arguments(p):
                    help="with --resume: solve the samples recorded as failed again")
     p.add_argument("--cold-retry", action=argparse.BooleanOptionalAction, default=True,
                    help="retry a failed seeded solve from a cold start-up (default yes)")
+    p.add_argument("--sample-timeout", type=float, metavar="SECONDS",
+                   help="time budget of one sample (seeded attempt + cold retry); a solve over it is "
+                        "recorded as failed (default: unlimited)")
     p.add_argument("--out", required=True, metavar="FILE.nc", help="the dataset to write (netCDF4)")
     add_param_option(p)
     add_solver_option(p)
@@ -101,7 +104,8 @@ def run(args) -> int:
     try:
         rep = campaign.run_campaign(design, model, run_dir, fields=args.fields, resume=args.resume,
                                     chain_length=args.chain_length, progress=not args.quiet,
-                                    retry_failed=args.retry_failed, cold_retry=args.cold_retry, **opts)
+                                    retry_failed=args.retry_failed, cold_retry=args.cold_retry,
+                                    sample_timeout=args.sample_timeout, **opts)
     except campaign.CampaignError as exc:
         print(f"porosurrogate generate: error: {exc}", file=sys.stderr)
         return 1

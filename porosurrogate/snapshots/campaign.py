@@ -42,6 +42,42 @@ class CampaignError(RuntimeError):
     """The campaign machinery (not a solve) failed, e.g. a worker process died."""
 
 
+class SampleTimeout(Exception):
+    """A solve exceeded the campaign's per-sample time budget."""
+
+
+def call_with_timeout(fn, timeout: float | None):
+    """Call ``fn()``; if it runs longer than ``timeout`` seconds, raise SampleTimeout in it.
+
+    A watchdog thread raises the exception asynchronously in the calling thread
+    (``PyThreadState_SetAsyncExc``), so this works in a pool process's main thread and
+    in a dask worker's task thread alike.  It is delivered at the next Python bytecode:
+    a long call into compiled code (one sparse factorisation) finishes first."""
+    if not timeout:
+        return fn()
+    import ctypes
+    import threading
+
+    tid = threading.get_ident()
+    lock = threading.Lock()
+    armed = [True]
+
+    def fire():
+        with lock:
+            if armed[0]:
+                ctypes.pythonapi.PyThreadState_SetAsyncExc(ctypes.c_ulong(tid), ctypes.py_object(SampleTimeout))
+
+    timer = threading.Timer(timeout, fire)
+    timer.daemon = True
+    timer.start()
+    try:
+        return fn()
+    finally:
+        with lock:  # a SampleTimeout set just before this is delivered here, inside the caller's try
+            armed[0] = False
+        timer.cancel()
+
+
 @contextlib.contextmanager
 def single_thread_environment():
     """Set the BLAS/OpenMP thread variables to 1 (inherited by spawned workers); restore after."""
@@ -122,11 +158,16 @@ class Seed:
     index: int
 
 
-def solve_record(model, point: dict, initial) -> tuple[dict, object]:
-    """One solve turned into a sample record (status ok/failed); returns (record, state or None)."""
+def solve_record(model, point: dict, initial, timeout: float | None = None) -> tuple[dict, object]:
+    """One solve turned into a sample record (status ok/failed); returns (record, result or None).
+
+    ``timeout`` [s]: a solve running longer is stopped and recorded as failed."""
     t0 = time.perf_counter()
     try:
-        res = model.solve(point, initial)
+        res = call_with_timeout(lambda: model.solve(point, initial), timeout)
+    except SampleTimeout:
+        return {"status": "failed", "message": f"SampleTimeout: the solve exceeded the time budget of {timeout:g} s",
+                "qoi": {}, "newton_iterations": -1, "wall_time": time.perf_counter() - t0}, None
     except Exception as exc:  # recorded, the campaign goes on
         msg = " ".join(f"{type(exc).__name__}: {exc}".split())
         return {"status": "failed", "message": msg, "qoi": {}, "newton_iterations": -1,
@@ -140,15 +181,17 @@ def solve_record(model, point: dict, initial) -> tuple[dict, object]:
 
 
 def run_chain(model, run_dir: str, chain: list[int], points: list[dict], fields: bool,
-              limit_threads: bool = True, cold_retry: bool = True) -> list[tuple[int, str]]:
+              limit_threads: bool = True, cold_retry: bool = True,
+              timeout: float | None = None) -> list[tuple[int, str]]:
     """Solve one chain in order, writing each sample's record; returns [(index, status)].
 
     Samples already recorded in ``run_dir`` are not solved again; an ok record's
     stored state seeds the next sample exactly as in the run that wrote it.
     ``cold_retry``: a seeded solve that fails is retried from a cold start
     (``initial=None``); the record then has ``seeded_from = -1`` and its wall time
-    includes the failed attempt.  ``limit_threads`` (in a worker process) sets one
-    BLAS/OpenMP thread for good."""
+    includes the failed attempt.  ``timeout`` [s] is the time budget of a sample,
+    shared by the seeded attempt and the cold retry.  ``limit_threads`` (in a worker
+    process) sets one BLAS/OpenMP thread for good."""
     if limit_threads:
         _limit_threads()
     out = []
@@ -165,13 +208,16 @@ def run_chain(model, run_dir: str, chain: list[int], points: list[dict], fields:
                     seed = Seed(x=rec["x"], index=index, **point)
                 out.append((index, rec["status"]))
                 continue
-        rec, res = solve_record(model, point, seed)
+        rec, res = solve_record(model, point, seed, timeout)
         rec["seeded_from"] = -1 if seed is None else seed.index
-        if res is None and seed is not None and cold_retry:
-            spent = rec["wall_time"]
-            rec, res = solve_record(model, point, None)
+        left = None if not timeout else timeout - rec["wall_time"]
+        if res is None and seed is not None and cold_retry and (left is None or left > 0):
+            spent, first = rec["wall_time"], rec["message"]
+            rec, res = solve_record(model, point, None, left)
             rec["seeded_from"] = -1
             rec["wall_time"] += spent
+            if res is None:
+                rec["message"] = f"{rec['message']} (cold retry; the seeded attempt: {first})"
         if res is not None:
             if fields:
                 f = res.fields()
@@ -247,13 +293,16 @@ def _client(workers: int, scheduler: str | None):
 def run_campaign(design: Design, model, run_dir: str, *, executor: str = "pool", workers: int = 1,
                  scheduler: str | None = None, fields: bool = True, resume: bool = False,
                  chain_length: int = 6, progress: bool = True, retry_failed: bool = False,
-                 cold_retry: bool = True) -> CampaignReport:
+                 cold_retry: bool = True, sample_timeout: float | None = None) -> CampaignReport:
     """Run (or resume) a campaign into ``run_dir``; see the module docstring.
 
     ``workers`` is the number of worker processes (pool or local dask cluster);
     ``scheduler`` a dask scheduler address (``executor="dask"`` implied).
     ``retry_failed`` (with ``resume``) solves the samples recorded as failed again;
-    ``cold_retry`` retries a failed seeded solve from a cold start (see ``run_chain``)."""
+    ``cold_retry`` retries a failed seeded solve from a cold start (see ``run_chain``);
+    ``sample_timeout`` [s] is each sample's time budget (None: unlimited)."""
+    if sample_timeout is not None and not sample_timeout > 0:
+        raise ParameterError(f"sample timeout = {sample_timeout:g} s is out of range: allowed (0, inf) s")
     from tqdm.auto import tqdm
 
     if scheduler:
@@ -282,7 +331,8 @@ def run_campaign(design: Design, model, run_dir: str, *, executor: str = "pool",
         if executor == "serial" or not payload:
             with _threadpool_limit():
                 for ch, pts in payload:
-                    run_chain(model, run_dir, ch, pts, fields, limit_threads=False, cold_retry=cold_retry)
+                    run_chain(model, run_dir, ch, pts, fields, limit_threads=False, cold_retry=cold_retry,
+                              timeout=sample_timeout)
                     refresh()
         elif executor == "pool":
             import multiprocessing
@@ -294,7 +344,7 @@ def run_campaign(design: Design, model, run_dir: str, *, executor: str = "pool",
                 pool = ProcessPoolExecutor(max_workers=min(workers, len(payload)),
                                            mp_context=multiprocessing.get_context("spawn"))
             try:
-                futures = [pool.submit(run_chain, model, run_dir, ch, pts, fields, True, cold_retry)
+                futures = [pool.submit(run_chain, model, run_dir, ch, pts, fields, True, cold_retry, sample_timeout)
                            for ch, pts in payload]
                 _wait(futures, refresh)
             except BrokenProcessPool:
@@ -310,7 +360,8 @@ def run_campaign(design: Design, model, run_dir: str, *, executor: str = "pool",
             with single_thread_environment():
                 client, cluster = _client(workers, scheduler)
             try:
-                futures = [client.submit(run_chain, model, run_dir, ch, pts, fields, True, cold_retry, pure=False)
+                futures = [client.submit(run_chain, model, run_dir, ch, pts, fields, True, cold_retry, sample_timeout,
+                                         pure=False)
                            for ch, pts in payload]
                 _wait(futures, refresh)
             finally:
