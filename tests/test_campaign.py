@@ -270,3 +270,23 @@ def test_sample_timeout_is_recorded_and_the_chain_goes_on(tmp_path):
     time.sleep(0.1)  # the disarmed watchdog must not fire afterwards
     with pytest.raises(ParameterError, match="sample timeout = -1 s"):
         campaign.run_campaign(design, MODEL, str(tmp_path / "bad"), executor="serial", sample_timeout=-1)
+
+
+def test_a_changed_reference_mesh_is_refused(tmp_path):
+    """Samples of one campaign must share the reference mesh (the FOM code may change between runs)."""
+    import json
+
+    design = sobol(3, seed=4)
+    run = str(tmp_path / "run")
+    campaign.run_campaign(design, MODEL, run, executor="serial", progress=False)
+    path = os.path.join(run, store.CAMPAIGN_FILE)
+    info = json.load(open(path))
+    assert info["mesh_fingerprint"] == store.mesh_fingerprint(MODEL.reference_mesh())
+    info["mesh_fingerprint"] = "0" * 64  # as if the campaign had started with another mesh
+    json.dump(info, open(path, "w"))
+    with pytest.raises(ParameterError, match="reference mesh .* has changed since the campaign"):
+        campaign.run_campaign(design, MODEL, run, executor="serial", progress=False, resume=True)
+    with pytest.raises(ParameterError, match="reference mesh .* has changed since the campaign"):
+        store.combine(run)
+    with pytest.raises(campaign.CampaignError, match="another reference mesh"):
+        campaign.run_chain(MODEL, run, [0], [design.point(0)], fields=True, limit_threads=False)

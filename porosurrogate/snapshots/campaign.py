@@ -194,6 +194,10 @@ def run_chain(model, run_dir: str, chain: list[int], points: list[dict], fields:
     process) sets one BLAS/OpenMP thread for good."""
     if limit_threads:
         _limit_threads()
+    expected = store.read_campaign(run_dir).get("mesh_fingerprint")
+    if expected and store.mesh_fingerprint(model.reference_mesh()) != expected:
+        raise CampaignError(f"this worker's {model.name!r} model has another reference mesh than the campaign in "
+                            f"{run_dir!r} (different code on the worker?)")
     out = []
     seed = None
     for index, point in zip(chain, points):
@@ -251,6 +255,7 @@ def prepare_run_dir(run_dir: str, design: Design, model, fields: bool, chain_len
         "design": design.to_dict(), "fingerprint": design.fingerprint(),
         "model": model_spec(model), "fields": bool(fields), "chain_length": int(chain_length),
         "chains": make_chains(design, chain_length),
+        "mesh_fingerprint": store.mesh_fingerprint(model.reference_mesh()),
     }
     path = os.path.join(run_dir, store.CAMPAIGN_FILE)
     if os.path.exists(path):
@@ -260,6 +265,10 @@ def prepare_run_dir(run_dir: str, design: Design, model, fields: bool, chain_len
                 f"run folder {run_dir!r} already holds a campaign ({n} finished samples): pass --resume "
                 f"to continue it, or choose another --run-dir")
         old = store.read_campaign(run_dir)
+        if old.get("mesh_fingerprint", info["mesh_fingerprint"]) != info["mesh_fingerprint"]:
+            raise ParameterError(
+                f"the reference mesh of model {model.name!r} (level {model.mesh!r}) has changed since the campaign "
+                f"in {run_dir!r} started (different code?): its samples cannot be continued; start a new run folder")
         for key in ("fingerprint", "model", "fields", "chain_length"):
             if old.get(key) != info[key]:
                 raise ParameterError(
@@ -347,6 +356,9 @@ def run_campaign(design: Design, model, run_dir: str, *, executor: str = "pool",
                 futures = [pool.submit(run_chain, model, run_dir, ch, pts, fields, True, cold_retry, sample_timeout)
                            for ch, pts in payload]
                 _wait(futures, refresh)
+            except CampaignError:
+                pool.shutdown(wait=False, cancel_futures=True)
+                raise
             except BrokenProcessPool:
                 pool.shutdown(wait=False, cancel_futures=True)
                 raise CampaignError(

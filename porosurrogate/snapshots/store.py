@@ -24,6 +24,7 @@ mesh vertices).  Every variable has ``units`` and ``long_name``.
 from __future__ import annotations
 
 import datetime
+import hashlib
 import json
 import os
 import re
@@ -46,6 +47,15 @@ def _umask_mode(path: str) -> None:
     mask = os.umask(0)
     os.umask(mask)
     os.chmod(path, 0o666 & ~mask)
+
+
+def mesh_fingerprint(mesh: dict) -> str:
+    """SHA-256 of a reference mesh (node coordinates and cells): samples of one campaign must share it."""
+    h = hashlib.sha256()
+    h.update(np.ascontiguousarray(mesh["nodes"], dtype=np.float64).tobytes())
+    h.update(np.ascontiguousarray(mesh["cells"], dtype=np.int64).tobytes())
+    h.update(str(int(mesh["n_vertices"])).encode())
+    return h.hexdigest()
 
 
 # --------------------------------------------------------------------------- run folder
@@ -257,8 +267,13 @@ def combine(run_dir: str, out: str | None = None, fields: bool | None = None):
     for k, v in model.attrs().items():
         attrs[k] = np.int32(v) if isinstance(v, (bool, np.bool_)) else v
     encoding = {}
-    if want_fields:
+    if want_fields or info.get("mesh_fingerprint"):
         mesh = model.reference_mesh()
+        if info.get("mesh_fingerprint") and info["mesh_fingerprint"] != mesh_fingerprint(mesh):
+            raise ParameterError(
+                f"the reference mesh of model {model.name!r} (level {model.mesh!r}) has changed since the campaign in "
+                f"{run_dir!r} started: its samples belong to another mesh; start a new run folder")
+    if want_fields:
         nodes, cells, nv = mesh["nodes"], mesh["cells"], int(mesh["n_vertices"])
         u = np.full((n, nodes.shape[0], 3), np.nan)
         p = np.full((n, nv), np.nan)
@@ -266,6 +281,10 @@ def combine(run_dir: str, out: str | None = None, fields: bool | None = None):
             if rec["status"] == "ok":
                 if rec["u"] is None or rec["p"] is None:
                     raise ParameterError(f"sample {i} in {run_dir!r} has no fields: rerun without --fields")
+                if rec["u"].shape != u.shape[1:] or rec["p"].shape != p.shape[1:]:
+                    raise ParameterError(
+                        f"sample {i} in {run_dir!r} has fields of shape {rec['u'].shape}, {rec['p'].shape}, the "
+                        f"reference mesh needs {u.shape[1:]}, {p.shape[1:]}: the mesh changed during the campaign")
                 u[i], p[i] = rec["u"], rec["p"]
         data.update(
             mesh_nodes=(("node", "component"), nodes, _var_attrs(
