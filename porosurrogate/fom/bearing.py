@@ -83,7 +83,8 @@ class BearingOptions:
     # cost iterations (docs/theory_bearing.md)
     rtol: float = 1e-8  # relative to r_ref
     atol: float = 1e-8  # nondimensional residual norm (a nodal force of 3e-10 N)
-    stagnation: float = 1e-5  # accept a round-off floor below stagnation * r_ref
+    stagnation: float = 1e-4  # accept a floor the line search cannot get below, if under stagnation * r_ref
+    # (3e-6 N on loads of ~0.1 N; reached at kappa <= 3e-16 where the solve loses digits)
     r_ref: float = 1.0  # reference residual norm: a nodal force G L^2 / a flux L^3/T
     max_iter: int = 60
     grow_below: int = 15  # a step converged in fewer iterations lets the next grow 1.5x
@@ -227,6 +228,36 @@ class BearingModel:
         return x
 
 
+class RefinedSolver:
+    """A direct solver with iterative refinement: x <- x + A^-1 (b - A x), up to ``steps`` times
+    while the linear residual drops by 10x.  At kappa <= 3e-16 the undrained saddle-point
+    system loses digits in the perturbed-pivot factorisation (PARDISO) and plain Newton
+    stalls near 1e-4 (measured); two refinement steps restore the descent direction."""
+
+    def __init__(self, solver, steps: int = 3):
+        self.solver, self.steps, self.name = solver, steps, solver.name
+        self._A = None
+
+    def factorize(self, A):
+        self._A = A
+        self.solver.factorize(A)
+
+    def solve(self, b):
+        x = self.solver.solve(b)
+        nb = np.linalg.norm(b)
+        res = np.linalg.norm(b - self._A @ x)
+        for _ in range(self.steps):
+            if not np.isfinite(res) or res <= 1e-13 * nb:
+                break
+            r = b - self._A @ x
+            x2 = x + self.solver.solve(r)
+            res2 = np.linalg.norm(b - self._A @ x2)
+            if not res2 < 0.5 * res:
+                break
+            x, res = x2, res2
+        return x
+
+
 @dataclass
 class BearingSolution:
     """A converged bearing solve.  ``x`` is the nondimensional state (u in mm, p in G)."""
@@ -334,7 +365,7 @@ def solve_bearing(material: Material, geometry: BearingGeometry, mesh: str = "co
     if model is None:
         model = BearingModel(material, geometry, mesh, options, elastic)
     opt = model.options
-    sol = make_solver(solver)
+    sol = RefinedSolver(make_solver(solver))
     stats = NewtonStats()
     counter = [0]
     target_lk = math.log10(material.kappa)

@@ -38,9 +38,9 @@ from ..params import BearingGeometry, check_mesh_level
 #             cells through the thickness, cells across the half width,
 #             half-angle of the fine zone [deg], thickness end-cell ratio, width end-cell ratio)
 LEVELS = {
-    "coarse": (5, 4, 6, 5, 4.0, 40.0, 20.0),
-    "default": (10, 6, 9, 8, 4.0, 80.0, 40.0),
-    "fine": (14, 8, 12, 11, 4.0, 120.0, 60.0),
+    "coarse": (5, 4, 6, 5, 4.0, 12.0, 20.0),
+    "default": (10, 6, 9, 8, 4.0, 30.0, 40.0),
+    "fine": (14, 8, 12, 11, 4.0, 45.0, 60.0),
 }
 
 
@@ -75,12 +75,12 @@ def theta_points(level: str, sector_deg: float = 80.0) -> np.ndarray:
 
 def _two_sided(n: int, ratio: float) -> np.ndarray:
     """n + 1 points on [0, 1]: geometric cells shrinking toward 1 (largest/smallest = ratio),
-    with the cell at 0 halved (the backing surface carries the stress integral of the
+    with the cell at 0 cut to 0.35 of its neighbour (the backing surface carries the stress integral of the
     force-balance check and the clamped/free corner with the side wall)."""
     if n < 3:
         return _geometric(n, ratio)
     q = ratio ** (1.0 / (n - 2))
-    h = np.concatenate([[0.5 * q ** (n - 2)], q ** np.arange(n - 1)[::-1]])
+    h = np.concatenate([[0.35 * q ** (n - 2)], q ** np.arange(n - 1)[::-1]])
     return np.concatenate([[0.0], np.cumsum(h) / h.sum()])
 
 
