@@ -290,3 +290,23 @@ def test_a_changed_reference_mesh_is_refused(tmp_path):
         store.combine(run)
     with pytest.raises(campaign.CampaignError, match="another reference mesh"):
         campaign.run_chain(MODEL, run, [0], [design.point(0)], fields=True, limit_threads=False)
+
+
+def test_a_changed_fom_source_is_refused(tmp_path):
+    import json
+
+    design = sobol(3, seed=4)
+    run = str(tmp_path / "run")
+    campaign.run_campaign(design, MODEL, run, executor="serial", progress=False)
+    assert store.read_sample(store.sample_path(run, 0))["fom_source"] == store.fom_source_fingerprint()
+    assert store.combine(run).attrs["fom_source_sha256"] == store.fom_source_fingerprint()
+    path = os.path.join(run, store.CAMPAIGN_FILE)
+    info = json.load(open(path))
+    info["fom_source_sha256"] = "f" * 64  # as if the FOM had been edited since the campaign started
+    json.dump(info, open(path, "w"))
+    with pytest.raises(ParameterError, match="source .* has changed since the campaign"):
+        campaign.run_campaign(design, MODEL, run, executor="serial", progress=False, resume=True)
+    with pytest.raises(ParameterError, match="samples 0, 1, 2 .* another revision of the FOM source"):
+        store.combine(run)
+    with pytest.raises(campaign.CampaignError, match="FOM source differs"):
+        campaign.run_chain(MODEL, run, [0], [design.point(0)], fields=True, limit_threads=False)

@@ -62,9 +62,12 @@ def call_with_timeout(fn, timeout: float | None):
     lock = threading.Lock()
     armed = [True]
 
+    fired = [False]
+
     def fire():
         with lock:
             if armed[0]:
+                fired[0] = True
                 ctypes.pythonapi.PyThreadState_SetAsyncExc(ctypes.c_ulong(tid), ctypes.py_object(SampleTimeout))
 
     timer = threading.Timer(timeout, fire)
@@ -72,6 +75,11 @@ def call_with_timeout(fn, timeout: float | None):
     timer.start()
     try:
         return fn()
+    except BaseException as exc:
+        # delivered inside a compiled call (numba) it surfaces as SystemError: name it for what it is
+        if fired[0] and not isinstance(exc, SampleTimeout):
+            raise SampleTimeout() from exc
+        raise
     finally:
         with lock:  # a SampleTimeout set just before this is delivered here, inside the caller's try
             armed[0] = False
@@ -194,10 +202,15 @@ def run_chain(model, run_dir: str, chain: list[int], points: list[dict], fields:
     process) sets one BLAS/OpenMP thread for good."""
     if limit_threads:
         _limit_threads()
-    expected = store.read_campaign(run_dir).get("mesh_fingerprint")
+    info = store.read_campaign(run_dir)
+    expected = info.get("mesh_fingerprint")
     if expected and store.mesh_fingerprint(model.reference_mesh()) != expected:
         raise CampaignError(f"this worker's {model.name!r} model has another reference mesh than the campaign in "
                             f"{run_dir!r} (different code on the worker?)")
+    source = store.fom_source_fingerprint()
+    if info.get("fom_source_sha256") and source != info["fom_source_sha256"]:
+        raise CampaignError(f"this worker's FOM source differs from the one the campaign in {run_dir!r} started "
+                            f"with (the code changed, or another version on the worker)")
     out = []
     seed = None
     for index, point in zip(chain, points):
@@ -227,6 +240,7 @@ def run_chain(model, run_dir: str, chain: list[int], points: list[dict], fields:
                 f = res.fields()
                 rec["u"], rec["p"] = f["u"], f["p"]
             seed = Seed(x=rec["x"], index=index, **point)
+        rec["fom_source"] = source
         store.write_sample(run_dir, index, rec)
         out.append((index, rec["status"]))
     return out
@@ -256,6 +270,7 @@ def prepare_run_dir(run_dir: str, design: Design, model, fields: bool, chain_len
         "model": model_spec(model), "fields": bool(fields), "chain_length": int(chain_length),
         "chains": make_chains(design, chain_length),
         "mesh_fingerprint": store.mesh_fingerprint(model.reference_mesh()),
+        "fom_source_sha256": store.fom_source_fingerprint(),
     }
     path = os.path.join(run_dir, store.CAMPAIGN_FILE)
     if os.path.exists(path):
@@ -269,6 +284,10 @@ def prepare_run_dir(run_dir: str, design: Design, model, fields: bool, chain_len
             raise ParameterError(
                 f"the reference mesh of model {model.name!r} (level {model.mesh!r}) has changed since the campaign "
                 f"in {run_dir!r} started (different code?): its samples cannot be continued; start a new run folder")
+        if old.get("fom_source_sha256", info["fom_source_sha256"]) != info["fom_source_sha256"]:
+            raise ParameterError(
+                f"the full-order model's source (porosurrogate/fom, params.py) has changed since the campaign in "
+                f"{run_dir!r} started: its samples cannot be continued with this code; start a new run folder")
         for key in ("fingerprint", "model", "fields", "chain_length"):
             if old.get(key) != info[key]:
                 raise ParameterError(

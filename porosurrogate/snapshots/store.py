@@ -58,6 +58,22 @@ def mesh_fingerprint(mesh: dict) -> str:
     return h.hexdigest()
 
 
+def fom_source_fingerprint() -> str:
+    """SHA-256 of the full-order model's source (``porosurrogate/fom/*.py`` and ``params.py``).
+
+    Recorded with the campaign and with every sample: samples computed by different
+    revisions of the FOM are never combined into one dataset."""
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    h = hashlib.sha256()
+    files = [os.path.join(root, "params.py")] + sorted(
+        os.path.join(root, "fom", f) for f in os.listdir(os.path.join(root, "fom")) if f.endswith(".py"))
+    for path in files:
+        h.update(os.path.relpath(path, root).encode() + b"\0")
+        with open(path, "rb") as fh:
+            h.update(fh.read())
+    return h.hexdigest()
+
+
 # --------------------------------------------------------------------------- run folder
 def sample_path(run_dir: str, index: int) -> str:
     return os.path.join(run_dir, SAMPLES_DIR, f"sample-{index:06d}.npz")
@@ -77,6 +93,7 @@ def write_sample(run_dir: str, index: int, record: dict) -> str:
         "newton_iterations": np.int64(record.get("newton_iterations", -1)),
         "wall_time": np.float64(record.get("wall_time", np.nan)),
         "seeded_from": np.int64(record.get("seeded_from", -1)),
+        "fom_source": np.str_(record.get("fom_source", "")),
     }
     for key in ("x", "u", "p"):
         if record.get(key) is not None:
@@ -105,6 +122,7 @@ def read_sample(path: str) -> dict:
                 "qoi": dict(zip([str(s) for s in z["qoi_names"]], [float(v) for v in z["qoi_values"]])),
                 "newton_iterations": int(z["newton_iterations"]), "wall_time": float(z["wall_time"]),
                 "seeded_from": int(z["seeded_from"]),
+                "fom_source": str(z["fom_source"]) if "fom_source" in z.files else "",
             }
             for key in ("x", "u", "p"):
                 rec[key] = z[key] if key in z.files else None
@@ -199,6 +217,13 @@ def combine(run_dir: str, out: str | None = None, fields: bool | None = None):
     for i, path in files.items():
         if i < n:
             records[i] = read_sample(path)
+    expected_source = info.get("fom_source_sha256")
+    if expected_source:
+        other = sorted(i for i, r in records.items() if r["fom_source"] != expected_source)
+        if other:
+            raise ParameterError(
+                f"samples {', '.join(map(str, other[:10]))}{' ...' if len(other) > 10 else ''} in {run_dir!r} were "
+                f"computed by another revision of the FOM source than the campaign: not combined")
     names = []
     for rec in records.values():
         for k in rec["qoi"]:
@@ -260,6 +285,8 @@ def combine(run_dir: str, out: str | None = None, fields: bool | None = None):
         "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
         "design_kind": d["kind"], "design_seed": "none" if d["seed"] is None else str(d["seed"]),
         "fields": np.int32(want_fields), "Conventions": "CF-1.8",
+        "fom_source_sha256": expected_source or "unrecorded",
+        "mesh_sha256": info.get("mesh_fingerprint") or "unrecorded",
         "title": f"porosurrogate snapshot campaign ({model.name})",
     }
     for name, (lo, hi) in d["bounds"].items():
