@@ -45,7 +45,6 @@ kappa (or to the full start-up) if that fails.
 
 from __future__ import annotations
 
-import json
 import math
 import time
 from dataclasses import dataclass, field
@@ -54,7 +53,7 @@ import numpy as np
 
 from ..params import BearingGeometry, Contact, Material, ParameterError, _check, check_mesh_level
 from . import kernels
-from .bearing_mesh import bearing_mesh, parametric_points
+from .bearing_mesh import bearing_mesh
 from .bearing_mesh import reference_mesh as _reference_mesh
 from .contact import ContactTerm, PenaltyLaw
 from .film import FilmTerm, SurfaceQuadrature
@@ -133,7 +132,6 @@ class BearingModel:
         xs = ls_all.xq
         rq = np.hypot(xs[..., 0], xs[..., 1])
         self._ls_proj_y = self.ro * xs[..., 1] / rq  # Y* on the exact circle
-        vel_ls = np.stack([-self.ro * xs[..., 1] / rq, self.ro * xs[..., 0] / rq, np.zeros_like(rq)], -1)
         self.delta_target = geometry.interference / LENGTH
         P = m.p
         th_v = np.arctan2(P[0], P[1])
@@ -159,7 +157,6 @@ class BearingModel:
             self.film = FilmTerm(self.film_surface, cond, fvel, E_Y, np.zeros_like(frq),
                                  opt.film_eps / LENGTH, fs=1.0)
             terms.append(self.film)
-        del vel_ls
         # Dirichlet conditions
         fixed = [s.u_dofs(s.facet_nodes2(b[k])) for k in ("backing", "inflow", "outflow")]
         fixed.append(s.u_dofs(s.facet_nodes2(b["symmetry"]), 2))
@@ -211,8 +208,7 @@ class BearingModel:
         hi = law.h_cap
         hn = h + dh
         active = (np.minimum(h, hn) < lo) & (np.maximum(h, hn) > hi) | ((h < lo) & (h > hi)) | ((hn < lo) & (hn > hi))
-        active &= dh < 0
-        self.last_limit = 1.0  # limit closing moves only: Newton on the convex law undershoots when opening
+        active &= dh < 0  # limit closing moves only: Newton on the convex law undershoots when opening
         if not active.any():
             return 1.0
         d = law.beta * np.abs(dh[active]).max()
@@ -326,7 +322,6 @@ def _continue(model: BearingModel, x, path_from, path_to, set_param, solver, sta
             xn = model.newton(x0, solver, label, st)
             stats.add(st)
         except ConvergenceError as exc:
-            stats.factorizations += 0
             failures += 1
             if failures > opt.max_halvings:
                 set_param(s)
