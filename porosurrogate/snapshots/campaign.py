@@ -166,15 +166,18 @@ class Seed:
     index: int
 
 
-def solve_record(model, point: dict, initial, timeout: float | None = None) -> tuple[dict, object]:
+def solve_record(model, point: dict, initial, timeout: float | None = None,
+                 budget: float | None = None) -> tuple[dict, object]:
     """One solve turned into a sample record (status ok/failed); returns (record, result or None).
 
-    ``timeout`` [s]: a solve running longer is stopped and recorded as failed."""
+    ``timeout`` [s]: a solve running longer is stopped and recorded as failed;
+    ``budget`` [s]: the sample's whole budget, for the message (default ``timeout``)."""
     t0 = time.perf_counter()
     try:
         res = call_with_timeout(lambda: model.solve(point, initial), timeout)
     except SampleTimeout:
-        return {"status": "failed", "message": f"SampleTimeout: the solve exceeded the time budget of {timeout:g} s",
+        return {"status": "failed", "message": f"SampleTimeout: the solve exceeded the time budget of "
+                                               f"{budget or timeout:g} s",
                 "qoi": {}, "newton_iterations": -1, "wall_time": time.perf_counter() - t0}, None
     except Exception as exc:  # recorded, the campaign goes on
         msg = " ".join(f"{type(exc).__name__}: {exc}".split())
@@ -230,7 +233,7 @@ def run_chain(model, run_dir: str, chain: list[int], points: list[dict], fields:
         left = None if not timeout else timeout - rec["wall_time"]
         if res is None and seed is not None and cold_retry and (left is None or left > 0):
             spent, first = rec["wall_time"], rec["message"]
-            rec, res = solve_record(model, point, None, left)
+            rec, res = solve_record(model, point, None, left, budget=timeout)
             rec["seeded_from"] = -1
             rec["wall_time"] += spent
             if res is None:
