@@ -149,8 +149,11 @@ def test_shipped_datasets_load(name):
     # inside the design bounds of DESIGN.md section 3
     assert ds["kappa"].min() >= 1e-17 and ds["kappa"].max() <= 1e-12
     assert ds["width"].min() >= 1.5e-3 and ds["width"].max() <= 8e-3
-    frac = ds["fluid_load_fraction_bs"].values[ok]
-    assert ((frac >= 0) & (frac <= 1)).all()
+    # the stored QoIs are consistent with each other (F_f / (F_f + F_s) on each surface)
+    for surface in ("bs", "ls"):
+        ff, fs = ds[f"fluid_load_{surface}"].values[ok], ds[f"solid_load_{surface}"].values[ok]
+        np.testing.assert_allclose(ds[f"fluid_load_fraction_{surface}"].values[ok], ff / (ff + fs), rtol=1e-12)
+    assert (ds["min_gap"].values[ok] > 0).all()
 
 
 def test_bearing_reference_mesh_matches_the_solver_numbering():
