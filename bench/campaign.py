@@ -24,7 +24,7 @@ import time
 
 
 def main(argv=None) -> int:
-    from porosurrogate.snapshots import campaign
+    from porosurrogate.snapshots import campaign, store
     from porosurrogate.snapshots.design import sobol
     from porosurrogate.snapshots.models import MODELS, make_model
 
@@ -60,17 +60,23 @@ def main(argv=None) -> int:
             rep = campaign.run_campaign(design, model, os.path.join(work, f"w{workers}"), executor="pool",
                                         workers=workers, fields=True, chain_length=chain_length, progress=False)
             wall = time.perf_counter() - t0
+            run = os.path.join(work, f"w{workers}")
+            solve = sum(store.read_sample(p)["wall_time"] for p in store.finished_samples(run).values())
             rows.append({"workers": workers, "samples": n, "ok": rep.ok, "wall_time_s": wall,
-                         "samples_per_hour": 3600.0 * n / wall, "load_average_before": load})
+                         "samples_per_hour": 3600.0 * n / wall, "load_average_before": load,
+                         "mean_solve_s": solve / n, "runner_efficiency": solve / (workers * wall)})
     finally:
         shutil.rmtree(work, ignore_errors=True)
     ratio = rows[1]["samples_per_hour"] / rows[0]["samples_per_hour"]
     print(f"model {model.name}, mesh {model.mesh}, {n} samples, chains of <= {chain_length}, "
           f"{os.cpu_count()} cores")
-    print(f"{'workers':>7} {'ok':>4} {'wall [s]':>9} {'samples/h':>10} {'load avg':>9}")
+    print(f"{'workers':>7} {'ok':>4} {'wall [s]':>9} {'samples/h':>10} {'solve [s]':>10} {'busy':>6} {'load avg':>9}")
     for r in rows:
         print(f"{r['workers']:>7} {r['ok']:>4} {r['wall_time_s']:>9.1f} {r['samples_per_hour']:>10.0f} "
-              f"{r['load_average_before']:>9.2f}")
+              f"{r['mean_solve_s']:>10.2f} {r['runner_efficiency']:>6.2f} {r['load_average_before']:>9.2f}")
+    print("solve: mean wall time of one solve inside a worker; busy: sum of solve times / (workers x wall),\n"
+          "the fraction of the campaign the workers spent solving (runner overhead = 1 - busy).  Solve times\n"
+          "that grow with the number of workers mean the cores are shared with other jobs.")
     print(f"speed-up 2 workers / 1 worker: {ratio:.2f}x (goal >= 1.7x on 2 idle cores)")
     if args.json:
         with open(args.json, "w") as fh:
