@@ -310,3 +310,24 @@ def test_a_changed_fom_source_is_refused(tmp_path):
         store.combine(run)
     with pytest.raises(campaign.CampaignError, match="FOM source differs"):
         campaign.run_chain(MODEL, run, [0], [design.point(0)], fields=True, limit_threads=False)
+
+
+def test_scheduler_address_and_csv_design_from_the_cli(serial, tmp_path):
+    """--scheduler ADDR (an existing dask scheduler) with a --design file CSV gives the serial QoIs."""
+    from distributed import LocalCluster
+
+    from porosurrogate.cli import main
+
+    design, _, ref = serial
+    csv = tmp_path / "points.csv"
+    csv.write_text("kappa,width,speed\n" + "".join(f"{float(k)!r},{float(w)!r},{float(s)!r}\n" for k, w, s in
+                                                  zip(design.kappa, design.width, design.speed)))
+    out = str(tmp_path / "s.nc")
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        assert main(["generate", "--design", "file", "--points", str(csv), "--model", "confined-compression",
+                     "--param", "viscosity=1e-3", "--chain-length", "3", "--scheduler", cluster.scheduler_address,
+                     "--quiet", "--out", out]) == 0
+    ds = store.open_dataset(out)
+    # the CLI's model has steps=6 (its default), the fixture's 3: compare the step-independent QoI
+    np.testing.assert_allclose(ds["undrained_pressure"].values, ref["undrained_pressure"].values, rtol=1e-8)
+    assert ds.attrs["design_kind"] == "file" and (ds["status"].values == 0).all()
