@@ -18,6 +18,9 @@ def atomic_write(path: str, write) -> None:
     os.close(fd)
     try:
         write(tmp)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp creates 0600; a result file is the user's usual mode
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):

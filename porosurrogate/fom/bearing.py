@@ -2,7 +2,7 @@
 
 Paper sections "Procedure for the Bio-Inspired Bearing Simulation" ... "Bearing
 Width"; formulation decisions DESIGN.md sections 2 and 7; equations, weak forms
-and every interpretation choice in docs/theory_bearing.md.
+and every interpretation choice in docs/theory.md (section "Bearing").
 
 Model (nondimensional: lengths in L = 1 mm, stresses in G, times in T = 1/Omega)
 --------------------------------------------------------------------------------
@@ -79,7 +79,7 @@ class BearingOptions:
     wall_max: float = 1.0  # largest wall step, fraction of delta
     max_decades: float | None = None  # limit of the penalty-pressure change per Newton iteration
     # [decades]; None = off: the cap already bounds the overshoot and every limit tried (2, 4, 8)
-    # cost iterations (docs/theory_bearing.md)
+    # cost iterations (docs/theory.md (section "Bearing"))
     rtol: float = 1e-8  # relative to r_ref
     atol: float = 1e-8  # nondimensional residual norm (a nodal force of 3e-10 N)
     stagnation: float = 1e-4  # accept a floor the line search cannot get below, if under stagnation * r_ref
