@@ -1,6 +1,5 @@
 """Designs: reproducibility, bounds and scales, stratification, CSV input, continuation chains."""
 
-import math
 
 import numpy as np
 import pytest

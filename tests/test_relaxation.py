@@ -6,7 +6,7 @@ import pytest
 from porosurrogate.fom import newton as newton_module
 from porosurrogate.fom.analytic import consolidation_coefficient, mow_ramp_stress, terzaghi
 from porosurrogate.fom.relaxation import (
-    RelaxationConfig, relaxation_sweep, relaxation_time, run_relaxation,
+    RelaxationConfig, relaxation_sweep, run_relaxation,
 )
 from porosurrogate.params import ParameterError, preset
 

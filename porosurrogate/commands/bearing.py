@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import sys
+
 import math
 
 from ..params import BearingGeometry, ParameterError, _check, parse_overrides, preset
@@ -55,7 +57,7 @@ def run(args) -> int:
     try:
         sol = solve_bearing(mat, geo, mesh=args.mesh, solver=args.solver, progress=not args.quiet)
     except ConvergenceError as exc:
-        print(f"porosurrogate bearing: solver failed: {exc}")
+        print(f"porosurrogate bearing: solver failed: {exc}", file=sys.stderr)
         return 1
     if args.json:
         write_json(args.json, sol.to_json())

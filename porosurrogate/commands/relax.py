@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import sys
+
 from ..params import PRESETS, ParameterError, parse_overrides, preset
 from .common import add_common_output, add_param_option, add_solver_option, report, write_json
 
@@ -52,7 +54,7 @@ def run(args) -> int:
     try:
         res = run_relaxation(cfg, progress=not args.quiet)
     except ConvergenceError as exc:
-        print(f"porosurrogate relax: solver failed: {exc}")
+        print(f"porosurrogate relax: solver failed: {exc}", file=sys.stderr)
         return 1
     if args.json:
         write_json(args.json, res.to_json())

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import sys
+
 import math
 
 import numpy as np
@@ -64,7 +66,7 @@ def run(args) -> int:
             chains.append({"width": w, "points": rows, "mesh": prev.mesh_info})
     except ConvergenceError as exc:
         bar.close()
-        print(f"porosurrogate sweep: solver failed: {exc}")
+        print(f"porosurrogate sweep: solver failed: {exc}", file=sys.stderr)
         return 1
     bar.close()
     result = {"kappa": [float(k) for k in kappas], "widths": widths, "speed": args.speed,

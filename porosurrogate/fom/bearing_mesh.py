@@ -33,6 +33,7 @@ import numpy as np
 from skfem import MeshTet
 
 from ..params import BearingGeometry, check_mesh_level
+from .mesh import graded_points
 
 # per level: (cells over the fine zone on each side, cells from the fine zone to each cut,
 #             cells through the thickness, cells across the half width,
@@ -42,15 +43,6 @@ LEVELS = {
     "default": (10, 6, 9, 8, 4.0, 30.0, 40.0),
     "fine": (14, 8, 12, 11, 4.0, 45.0, 60.0),
 }
-
-
-def _geometric(n: int, ratio: float) -> np.ndarray:
-    """n + 1 points on [0, 1] with geometric cells, the smallest at 1 (largest/smallest = ratio)."""
-    if n == 1 or ratio == 1.0:
-        return np.linspace(0.0, 1.0, n + 1)
-    q = ratio ** (1.0 / (n - 1))
-    h = q ** np.arange(n)[::-1]
-    return np.concatenate([[0.0], np.cumsum(h) / h.sum()])
 
 
 def theta_points(level: str, sector_deg: float = 80.0) -> np.ndarray:
@@ -78,7 +70,7 @@ def _two_sided(n: int, ratio: float) -> np.ndarray:
     with the cell at 0 cut to 0.35 of its neighbour (the backing surface carries the stress integral of the
     force-balance check and the clamped/free corner with the side wall)."""
     if n < 3:
-        return _geometric(n, ratio)
+        return graded_points(n, ratio)
     q = ratio ** (1.0 / (n - 2))
     h = np.concatenate([[0.35 * q ** (n - 2)], q ** np.arange(n - 1)[::-1]])
     return np.concatenate([[0.0], np.cumsum(h) / h.sum()])
@@ -88,7 +80,7 @@ def _parametric(level: str, geometry: BearingGeometry, length: float):
     _, _, n_r, n_z, _, r_ratio, z_ratio = LEVELS[level]
     th = theta_points(level, geometry.sector_deg)
     r = (geometry.inner_radius + geometry.thickness * _two_sided(n_r, r_ratio)) / length
-    z = _geometric(n_z, z_ratio)
+    z = graded_points(n_z, z_ratio)
     m = MeshTet.init_tensor(th, r, z)
     ri, ro = geometry.inner_radius / length, geometry.outer_radius / length
     half = np.deg2rad(geometry.sector_deg / 2.0)

@@ -210,6 +210,7 @@ def run_relaxation(cfg: RelaxationConfig, progress: bool = True) -> RelaxationRe
         x, st = newton(prob, x, solver, rtol=1e-9, atol=atol, label="undrained step at t = 0")
         stats.add(st)
         record(0.0, x)
+    x_prev = None  # the state one step back (BDF2)
     bar = tqdm(total=len(times) - 1, desc=f"{cfg.test}-relaxation", disable=not progress, leave=False)
     for n in range(1, len(times)):
         t, dt = times[n], times[n] - times[n - 1]
