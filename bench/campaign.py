@@ -1,6 +1,6 @@
 """Campaign throughput: samples per hour with 1 and 2 local worker processes.
 
-    python bench/campaign.py            # confined-compression FOM, mesh "default", 12 samples
+    python bench/campaign.py            # confined-compression FOM, mesh "default", 24 samples (pool start-up amortised)
     python bench/campaign.py --model bearing --n 8 --bounds kappa=1e-14:1e-12
 
 The default model has the same cost for every sample, so the ratio measures the
@@ -33,7 +33,7 @@ def main(argv=None) -> int:
                    help="full-order model (default confined-compression)")
     p.add_argument("--bounds", action="append", default=[], metavar="NAME=LO:HI", help="design bounds (SI)")
     p.add_argument("--mesh", default=None, help="mesh level (default: coarse for the bearing, default for the cube)")
-    p.add_argument("--n", type=int, default=None, help="samples (default 8 bearing, 12 cube)")
+    p.add_argument("--n", type=int, default=None, help="samples (default 8 bearing, 24 cube)")
     p.add_argument("--steps", type=int, default=6, help="time steps of the confined-compression model")
     p.add_argument("--chain-length", type=int, default=None, help="default: n/4 (four equal chains)")
     p.add_argument("--seed", type=int, default=0)
@@ -48,7 +48,7 @@ def main(argv=None) -> int:
         n = args.n or 8
     else:
         model = make_model(name, mesh=args.mesh or "default", steps=args.steps)
-        n = args.n or 12
+        n = args.n or 24
     chain_length = args.chain_length or max(1, n // 4)
     design = sobol(n, bounds=parse_bounds(args.bounds), seed=args.seed)
     rows = []
