@@ -2,7 +2,8 @@
 
 Each command module defines ``NAME``, ``HELP``, ``add_arguments(parser)`` and
 ``run(args) -> int``.  A ``ParameterError`` becomes a one-line message on
-standard error and exit status 2; a solver failure exits with status 1.
+standard error and exit status 2; a solver failure (``ConvergenceError``, which
+names the step that diverged) is printed on standard error with exit status 1.
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ import argparse
 import importlib
 import sys
 
+from .fom.newton import ConvergenceError
 from .params import ParameterError
 
 COMMANDS = ["relax", "relax_sweep", "bearing", "sweep", "generate", "dataset"]
@@ -51,6 +53,9 @@ def main(argv=None) -> int:
     except ParameterError as exc:
         print(f"porosurrogate {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except ConvergenceError as exc:
+        print(f"porosurrogate {args.command}: solver failed: {exc}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

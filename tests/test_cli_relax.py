@@ -63,3 +63,16 @@ def test_relax_sweep_reports_t90(tmp_path):
 def test_help_lists_subcommands():
     out = run_cli("--help")
     assert out.returncode == 0 and "relax" in out.stdout and "relax-sweep" in out.stdout
+
+
+def test_solver_failure_is_reported_on_stderr_with_status_1(monkeypatch, capsys):
+    import porosurrogate.fom.relaxation as relaxation
+    from porosurrogate.fom.newton import ConvergenceError
+
+    def diverge(cfg, progress=True):
+        raise ConvergenceError("time step 3 (t = 12 s): line search failed", [1.0, 2.0])
+
+    monkeypatch.setattr(relaxation, "run_relaxation", diverge)
+    assert main(["relax", "--quiet", "--json", "-"]) == 1
+    out = capsys.readouterr()
+    assert out.out == "" and "solver failed: time step 3" in out.err

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import sys
 
 import math
 
@@ -51,14 +50,9 @@ def material_and_geometry(kappa, args, width):
 
 def run(args) -> int:
     from ..fom.bearing import solve_bearing
-    from ..fom.newton import ConvergenceError
 
     mat, geo = material_and_geometry(args.kappa, args, args.width)
-    try:
-        sol = solve_bearing(mat, geo, mesh=args.mesh, solver=args.solver, progress=not args.quiet)
-    except ConvergenceError as exc:
-        print(f"porosurrogate bearing: solver failed: {exc}", file=sys.stderr)
-        return 1
+    sol = solve_bearing(mat, geo, mesh=args.mesh, solver=args.solver, progress=not args.quiet)
     if args.json:
         write_json(args.json, sol.to_json())
     if args.vtu:

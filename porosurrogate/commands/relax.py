@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import sys
 
 from ..params import PRESETS, ParameterError, parse_overrides, preset
 from .common import add_common_output, add_param_option, add_solver_option, report, write_json
@@ -45,17 +44,12 @@ def add_arguments(p):
 
 def run(args) -> int:
     from ..fom.relaxation import RelaxationConfig, run_relaxation
-    from ..fom.newton import ConvergenceError
 
     mat = material_from_args(args, kappa=args.kappa)
     cfg = RelaxationConfig(mat, test=args.test, load=args.load, strain=args.strain, rate=args.rate,
                            t_end=args.t_end, steps=args.steps, mesh=args.mesh, solver=args.solver,
                            scheme=args.scheme)
-    try:
-        res = run_relaxation(cfg, progress=not args.quiet)
-    except ConvergenceError as exc:
-        print(f"porosurrogate relax: solver failed: {exc}", file=sys.stderr)
-        return 1
+    res = run_relaxation(cfg, progress=not args.quiet)
     if args.json:
         write_json(args.json, res.to_json())
     if args.plot:

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import sys
-
 import math
 
 import numpy as np
@@ -36,7 +34,6 @@ def parse_widths(text: str) -> list[float]:
 
 def run(args) -> int:
     from ..fom.bearing import solve_bearing
-    from ..fom.newton import ConvergenceError
 
     for name in ("kappa_min", "kappa_max"):
         v = getattr(args, name)
@@ -52,8 +49,7 @@ def run(args) -> int:
     chains = []
     from tqdm.auto import tqdm
 
-    bar = tqdm(total=len(widths) * len(kappas), desc="sweep", disable=args.quiet, leave=False)
-    try:
+    with tqdm(total=len(widths) * len(kappas), desc="sweep", disable=args.quiet, leave=False) as bar:
         for (mat0, geo), w in zip(setups, widths):
             prev, rows = None, []
             for k in kappas:
@@ -64,11 +60,6 @@ def run(args) -> int:
                 prev = sol
                 bar.update()
             chains.append({"width": w, "points": rows, "mesh": prev.mesh_info})
-    except ConvergenceError as exc:
-        bar.close()
-        print(f"porosurrogate sweep: solver failed: {exc}", file=sys.stderr)
-        return 1
-    bar.close()
     result = {"kappa": [float(k) for k in kappas], "widths": widths, "speed": args.speed,
               "interference": args.interference, "mesh": args.mesh, "chains": chains,
               "params": setups[0][0].to_dict()}
