@@ -34,11 +34,10 @@ Continuation (the paper's start-up procedure)
 ---------------------------------------------
 kappa = 1e-13 with the wall ``start_gap`` away from the ring; the wall moves in
 by adaptive steps to delta; then log10 kappa is stepped to the target.  Every
-step starts from a secant predictor (extrapolation of the last two converged
-states), Newton with backtracking line search and a step limiter that bounds
-the change of the penalty pressure to ``max_decades`` decades per iteration
-(the exponential law stiffens tenfold every 1/beta2 ~ 33 nm); a failed step is
-halved.  ``initial`` (a neighbouring solution) skips the wall-in and goes to the
+step starts from the last converged state: Newton with backtracking line search
+(optionally a step limiter bounding the change of the penalty pressure to
+``max_decades`` decades per iteration; the exponential law stiffens tenfold every
+1/beta2 ~ 33 nm); a failed step is halved.  ``initial`` (a neighbouring solution) skips the wall-in and goes to the
 target kappa directly, falling back to a log kappa chain from the neighbour's
 kappa (or to the full start-up) if that fails.
 """
@@ -287,26 +286,18 @@ def _validate(material: Material, geometry: BearingGeometry):
         raise ParameterError("geometry must be a BearingGeometry")
 
 
-def _predict(hist, s_new):
-    """Secant predictor from the last two converged (s, x) pairs."""
-    if len(hist) < 2:
-        return hist[-1][1].copy()
-    (s0, x0), (s1, x1) = hist[-2], hist[-1]
-    if s1 == s0:
-        return x1.copy()
-    return x1 + (x1 - x0) * ((s_new - s1) / (s1 - s0))
-
-
 def _continue(model: BearingModel, x, path_from, path_to, set_param, solver, stats, counter, kind,
-              first_step, max_step, fmt, progress_bar=None, hist=None):
+              first_step, max_step, fmt, progress_bar=None):
     """Adaptive continuation of one parameter from path_from to path_to (same units).
 
-    Returns the converged state at path_to.  A failed step is halved (up to
-    options.max_halvings times in a row); a step that converged in few
-    iterations lets the next one grow by 1.5 (up to max_step)."""
+    Returns the converged state at path_to.  Every step starts from the last
+    converged state (a secant extrapolation of the last two was measured worse:
+    26 against 9 Newton iterations for the log kappa step 1e-14 -> 1e-15 on coarse,
+    docs/theory.md).  A failed step is halved (up to options.max_halvings times
+    in a row); a step that converged in few iterations lets the next one grow by
+    1.5 (up to max_step)."""
     opt = model.options
     s = path_from
-    hist = list(hist or [(s, x)])
     sign = 1.0 if path_to >= path_from else -1.0
     step = min(first_step, abs(path_to - path_from))
     failures = 0
@@ -315,11 +306,10 @@ def _continue(model: BearingModel, x, path_from, path_to, set_param, solver, sta
         if abs(path_to - s_new) < 0.25 * step:
             s_new = path_to
         set_param(s_new)
-        x0 = _predict(hist, s_new)
         label = f"continuation step {counter[0] + 1} ({kind} {fmt(s_new)})"
         try:
             st = NewtonStats()
-            xn = model.newton(x0, solver, label, st)
+            xn = model.newton(x, solver, label, st)
             stats.add(st)
         except ConvergenceError as exc:
             failures += 1
@@ -335,12 +325,10 @@ def _continue(model: BearingModel, x, path_from, path_to, set_param, solver, sta
         if progress_bar is not None:
             progress_bar.set_postfix_str(f"{kind} {fmt(s_new)}, {st.iterations} it")
             progress_bar.update()
-        hist.append((s_new, xn))
-        hist = hist[-2:]
         s, x = s_new, xn
         if st.iterations <= opt.grow_below:
             step = min(step * 1.5, max_step)
-    return x, hist
+    return x
 
 
 def solve_bearing(material: Material, geometry: BearingGeometry, mesh: str = "coarse", initial=None,
@@ -384,9 +372,9 @@ def solve_bearing(material: Material, geometry: BearingGeometry, mesh: str = "co
         x = model.newton(x, sol, f"continuation step 1 (out of contact, {fmt_d(d0)}, {fmt_lk(lk0)})", st)
         stats.add(st)
         counter[0] += 1
-        x, _ = _continue(model, x, d0, delta, model.set_wall, sol, stats, counter, "wall-in",
+        x = _continue(model, x, d0, delta, model.set_wall, sol, stats, counter, "wall-in",
                          opt.wall_first * delta, opt.wall_max * delta, fmt_d, bar)
-        x, _ = _continue(model, x, lk0, target_lk, set_lk, sol, stats, counter, "log kappa",
+        x = _continue(model, x, lk0, target_lk, set_lk, sol, stats, counter, "log kappa",
                          opt.kappa_step, opt.kappa_step, fmt_lk, bar)
         return x
 
@@ -411,7 +399,7 @@ def solve_bearing(material: Material, geometry: BearingGeometry, mesh: str = "co
             except ConvergenceError:
                 if lk_init is not None and lk_init != target_lk:
                     set_lk(lk_init)
-                    x, _ = _continue(model, x_init, lk_init, target_lk, set_lk, sol, stats, counter, "log kappa",
+                    x = _continue(model, x_init, lk_init, target_lk, set_lk, sol, stats, counter, "log kappa",
                                      0.5 * opt.kappa_step, opt.kappa_step, fmt_lk, bar)
                 else:
                     x = startup()
