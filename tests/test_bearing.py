@@ -64,6 +64,28 @@ def test_assembled_tangent_matches_finite_differences():
     assert np.linalg.norm(fd - an) < 1e-5 * np.linalg.norm(an)
 
 
+def test_models_of_one_level_share_pattern_and_solver():
+    """The scatter map and the solver's symbolic analysis are reused across widths; the
+    shared pattern assembles exactly what a freshly built one does."""
+    from porosurrogate.fom import bearing
+    from porosurrogate.fom.assembly import SparsePattern
+
+    a = BearingModel(preset("bearing", kappa=1e-15), BearingGeometry(width=3.5e-3), "coarse")
+    b = BearingModel(preset("bearing", kappa=1e-14), BearingGeometry(width=7e-3), "coarse")
+    assert b.problem.pattern is a.problem.pattern
+    assert b.linear_solver() is a.linear_solver()
+    fresh = SparsePattern(b.problem.n, [t.dofs for t in b.problem.terms], b.problem.pattern.free)
+    x = np.zeros(b.n_dofs)
+    x[b.problem.free] = np.random.default_rng(0).standard_normal(b.problem.free.size) * 1e-3
+    _, A = b.problem.evaluate(x)
+    b.problem.pattern = fresh
+    _, A2 = b.problem.evaluate(x)
+    assert abs(A - A2).max() <= 1e-12 * abs(A).max()
+    e = BearingModel(preset("bearing", kappa=1e-15), BearingGeometry(width=3.5e-3), "coarse", elastic=True)
+    assert e.problem.pattern is not a.problem.pattern  # other constraints, other pattern
+    assert len(bearing._PATTERNS) <= bearing._PATTERNS_KEPT
+
+
 def test_supg_vanishes_in_the_drained_limit():
     m = BearingModel(preset("bearing", kappa=1e-11), BearingGeometry(), "coarse")
     # tau relative to its convective limit h/(2|v|): -> Pe/3 -> 0 for large kappa

@@ -44,7 +44,9 @@ kappa (or to the full start-up) if that fails.
 
 from __future__ import annotations
 
+import hashlib
 import math
+import threading
 import time
 from dataclasses import dataclass, field
 
@@ -63,6 +65,15 @@ from .scaling import Scales
 
 LENGTH = 1e-3  # the bearing's length scale [m]
 E_Y = np.array([0.0, 1.0, 0.0])
+
+# Sparsity patterns (scatter maps) depend on the mesh topology, the film zone and the
+# constrained DOFs only -- not on the width, speed or kappa -- so the models of one mesh
+# level share them: building one costs 3.3 s at `default` (a campaign pays it per sample
+# otherwise).  Each pattern also keeps, per thread, the linear solvers whose symbolic
+# analysis was done for it (1.2 s at `default`).
+_PATTERNS: dict = {}
+_PATTERNS_KEPT = 2
+_SOLVERS = threading.local()
 
 
 @dataclass(frozen=True)
@@ -167,7 +178,13 @@ class BearingModel:
                 fixed.append(s.p_dofs(s.facet_vertices(b[k])))
             fixed.append(s.p_dofs(open_v))
         self.fixed = np.unique(np.concatenate(fixed))
-        self.problem = Problem(s, terms, self.fixed)
+        self.pattern_key = (mesh, self.elastic, hashlib.sha1(self.fixed.tobytes()).hexdigest(),
+                            hashlib.sha1(film_f.tobytes()).hexdigest())
+        self.problem = Problem(s, terms, self.fixed, pattern=_PATTERNS.get(self.pattern_key))
+        if self.pattern_key not in _PATTERNS:
+            while len(_PATTERNS) >= _PATTERNS_KEPT:
+                _PATTERNS.pop(next(iter(_PATTERNS)))
+            _PATTERNS[self.pattern_key] = self.problem.pattern
         self.kappa = None
         self.delta = None
         self.set_kappa(material.kappa)
@@ -195,6 +212,20 @@ class BearingModel:
         self.contact.h0 = (self.ro - delta) - self._ls_proj_y
         if self.film is not None:
             self.film.h0 = (self.ro - delta) - self._film_proj_y
+
+    def linear_solver(self, name: str = "auto") -> "RefinedSolver":
+        """The direct solver ``name`` for this model's pattern (shared, per thread, by
+        every model of the same pattern, so its symbolic analysis is reused)."""
+        cache = getattr(_SOLVERS, "by_key", None)
+        if cache is None:
+            cache = _SOLVERS.by_key = {}
+        key = (self.pattern_key, name)
+        if key not in cache:
+            for k in [k for k in cache if k[0] != self.pattern_key]:
+                if k[0] not in _PATTERNS:
+                    del cache[k]
+            cache[key] = RefinedSolver(make_solver(name))
+        return cache[key]
 
     # ---- Newton ---------------------------------------------------------------
     def step_limit(self, x, dx):
@@ -348,7 +379,7 @@ def solve_bearing(material: Material, geometry: BearingGeometry, mesh: str = "co
     if model is None:
         model = BearingModel(material, geometry, mesh, options, elastic)
     opt = model.options
-    sol = RefinedSolver(make_solver(solver))
+    sol = model.linear_solver(solver)
     stats = NewtonStats()
     counter = [0]
     target_lk = math.log10(material.kappa)

@@ -93,15 +93,22 @@ class Problem:
     ``residual(x)`` is the full-length residual (reactions on fixed DOFs are
     its entries there); ``tangent(x)`` is the CSR matrix over free DOFs.
     ``external`` is a constant load vector subtracted from the residual.
+    ``pattern``: a ``SparsePattern`` already built for the same DOF tables and
+    constraints (it depends on the topology only, so models that differ in
+    coordinates or coefficients can share one); built here when None.
     """
 
-    def __init__(self, space: MixedSpace, terms: list, fixed: np.ndarray):
+    def __init__(self, space: MixedSpace, terms: list, fixed: np.ndarray, pattern: SparsePattern | None = None):
         self.space = space
         self.terms = list(terms)
         self.n = space.n
         free = np.ones(self.n, bool)
         free[np.asarray(fixed, np.int64)] = False
-        self.pattern = SparsePattern(self.n, [t.dofs for t in self.terms], free)
+        if pattern is None:
+            pattern = SparsePattern(self.n, [t.dofs for t in self.terms], free)
+        elif not np.array_equal(pattern.free, free):
+            raise ValueError("the given sparsity pattern was built for other constrained DOFs")
+        self.pattern = pattern
         self.free = self.pattern.free_dofs
         self.external = np.zeros(self.n)
 
