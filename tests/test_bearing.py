@@ -106,7 +106,7 @@ def test_continuation_force_balance_and_neighbour(chain):
         assert 0.5e-6 < q["min_gap"] < 1e-6
         assert q["peak_pressure"] > 0 > q["min_pressure"]
         assert math.isclose(q["total_load"], q["fluid_load_ls"] + q["solid_load_ls"], rel_tol=1e-12)
-    assert s1.stats["continuation_steps"] >= 4  # out of contact, wall-in, log kappa 1e-14 and 1e-15
+    assert s1.stats["continuation_steps"] >= 3  # wall-in, log kappa 1e-14 and 1e-15
     assert s2.stats["continuation_steps"] == 1  # a neighbour converges directly
     assert s2.stats["newton_iterations"] < s1.stats["newton_iterations"] / 3
     f = s1.fields()

@@ -32,7 +32,7 @@ rotation v = Omega e_z x X, so in steady state D(.)/Dt = v . grad(.) for p and J
 
 Continuation (the paper's start-up procedure)
 ---------------------------------------------
-kappa = 1e-13 with the wall ``start_gap`` away from the ring; the wall moves in
+kappa = 1e-13, the undeformed ring (u = p = 0), the wall ``start_gap`` away; the wall moves in
 by adaptive steps to delta; then log10 kappa is stepped to the target.  Every
 step starts from the last converged state: Newton with backtracking line search
 (optionally a step limiter bounding the change of the penalty pressure to
@@ -82,7 +82,7 @@ class BearingOptions:
 
     h_open: float = 10e-6  # film zone: rigid gap below h_open [m]
     film_eps: float = 0.05e-6  # smoothing thickness of the film conductance [m]
-    start_gap: float = 2e-6  # wall offset out of contact at the start [m]
+    start_gap: float = 2e-6  # wall offset out of contact where the wall-in path starts (from u = p = 0) [m]
     kappa_start: float = 1e-13  # permeability of the wall-in [m^2]
     kappa_step: float = 1.0  # largest log10 kappa step [decades]
     wall_first: float = 1.0  # first wall step, fraction of delta (halved on failure)
@@ -397,12 +397,11 @@ def solve_bearing(material: Material, geometry: BearingGeometry, mesh: str = "co
         x = np.zeros(model.n_dofs)
         lk0 = math.log10(opt.kappa_start)
         model.set_kappa(opt.kappa_start)
+        # the undeformed state is the start-up condition (the exact solution with the wall far
+        # away); the wall path starts start_gap out of contact.  Solving that first costs 6 Newton
+        # iterations (15 s at `default`) and leaves the wall-in's iteration count unchanged.
         d0 = -opt.start_gap / LENGTH
         model.set_wall(d0)
-        st = NewtonStats()
-        x = model.newton(x, sol, f"continuation step 1 (out of contact, {fmt_d(d0)}, {fmt_lk(lk0)})", st)
-        stats.add(st)
-        counter[0] += 1
         x = _continue(model, x, d0, delta, model.set_wall, sol, stats, counter, "wall-in",
                          opt.wall_first * delta, opt.wall_max * delta, fmt_d, bar)
         x = _continue(model, x, lk0, target_lk, set_lk, sol, stats, counter, "log kappa",
