@@ -256,12 +256,15 @@ class BearingModel:
 
 class RefinedSolver:
     """A direct solver with iterative refinement: x <- x + A^-1 (b - A x), up to ``steps`` times
-    while the linear residual drops by 10x.  At kappa <= 3e-16 the undrained saddle-point
-    system loses digits in the perturbed-pivot factorisation (PARDISO) and plain Newton
-    stalls near 1e-4 (measured); two refinement steps restore the descent direction."""
+    while the relative linear residual is above ``target`` (1e-10: far below what Newton's
+    quadratic convergence to its tolerance needs) and each step at least halves it.  At
+    kappa <= 3e-16 the undrained saddle-point system loses digits in the perturbed-pivot
+    factorisation (PARDISO) and plain Newton stalls near 1e-4 (measured); two refinement
+    steps restore the descent direction.  (A target of 1e-13 cost 7 extra solves, 1 s, in a
+    `default` neighbour step at kappa = 1e-15 for no change in the Newton history.)"""
 
-    def __init__(self, solver, steps: int = 3):
-        self.solver, self.steps, self.name = solver, steps, solver.name
+    def __init__(self, solver, steps: int = 3, target: float = 1e-10):
+        self.solver, self.steps, self.target, self.name = solver, steps, target, solver.name
         self._A = None
 
     def factorize(self, A):
@@ -271,16 +274,17 @@ class RefinedSolver:
     def solve(self, b):
         x = self.solver.solve(b)
         nb = np.linalg.norm(b)
-        res = np.linalg.norm(b - self._A @ x)
+        r = b - self._A @ x
+        res = np.linalg.norm(r)
         for _ in range(self.steps):
-            if not np.isfinite(res) or res <= 1e-13 * nb:
+            if not np.isfinite(res) or res <= self.target * nb:
                 break
-            r = b - self._A @ x
             x2 = x + self.solver.solve(r)
-            res2 = np.linalg.norm(b - self._A @ x2)
+            r2 = b - self._A @ x2
+            res2 = np.linalg.norm(r2)
             if not res2 < 0.5 * res:
                 break
-            x, res = x2, res2
+            x, r, res = x2, r2, res2
         return x
 
 
