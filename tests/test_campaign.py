@@ -274,16 +274,11 @@ def test_sample_timeout_is_recorded_and_the_chain_goes_on(tmp_path):
 
 def test_a_changed_reference_mesh_is_refused(tmp_path):
     """Samples of one campaign must share the reference mesh (the FOM code may change between runs)."""
-    import json
-
     design = sobol(3, seed=4)
     run = str(tmp_path / "run")
     campaign.run_campaign(design, MODEL, run, executor="serial", progress=False)
-    path = os.path.join(run, store.CAMPAIGN_FILE)
-    info = json.load(open(path))
+    info = _edit_campaign_file(run, mesh_fingerprint="0" * 64)  # as if the campaign had started with another mesh
     assert info["mesh_fingerprint"] == store.mesh_fingerprint(MODEL.reference_mesh())
-    info["mesh_fingerprint"] = "0" * 64  # as if the campaign had started with another mesh
-    json.dump(info, open(path, "w"))
     with pytest.raises(ParameterError, match="reference mesh .* has changed since the campaign"):
         campaign.run_campaign(design, MODEL, run, executor="serial", progress=False, resume=True)
     with pytest.raises(ParameterError, match="reference mesh .* has changed since the campaign"):
@@ -292,18 +287,25 @@ def test_a_changed_reference_mesh_is_refused(tmp_path):
         campaign.run_chain(MODEL, run, [0], [design.point(0)], fields=True, limit_threads=False)
 
 
-def test_a_changed_fom_source_is_refused(tmp_path):
+def _edit_campaign_file(run, **changes):
+    """Overwrite entries of a run's campaign file; returns its entries as they were."""
     import json
 
+    path = os.path.join(run, store.CAMPAIGN_FILE)
+    with open(path) as fh:
+        info = json.load(fh)
+    with open(path, "w") as fh:
+        json.dump({**info, **changes}, fh)
+    return info
+
+
+def test_a_changed_fom_source_is_refused(tmp_path):
     design = sobol(3, seed=4)
     run = str(tmp_path / "run")
     campaign.run_campaign(design, MODEL, run, executor="serial", progress=False)
     assert store.read_sample(store.sample_path(run, 0))["fom_source"] == store.fom_source_fingerprint()
     assert store.combine(run).attrs["fom_source_sha256"] == store.fom_source_fingerprint()
-    path = os.path.join(run, store.CAMPAIGN_FILE)
-    info = json.load(open(path))
-    info["fom_source_sha256"] = "f" * 64  # as if the FOM had been edited since the campaign started
-    json.dump(info, open(path, "w"))
+    _edit_campaign_file(run, fom_source_sha256="f" * 64)  # as if the FOM had been edited since the campaign started
     with pytest.raises(ParameterError, match="source .* has changed since the campaign"):
         campaign.run_campaign(design, MODEL, run, executor="serial", progress=False, resume=True)
     with pytest.raises(ParameterError, match="samples 0, 1, 2 .* another revision of the FOM source"):
