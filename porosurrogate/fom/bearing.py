@@ -37,8 +37,8 @@ by adaptive steps to delta; then log10 kappa is stepped to the target.  Every
 step starts from the last converged state: Newton with backtracking line search
 (optionally a step limiter bounding the change of the penalty pressure to
 ``max_decades`` decades per iteration; the exponential law stiffens tenfold every
-1/beta2 ~ 33 nm); a failed step is halved.  ``initial`` (a neighbouring solution) skips the wall-in and goes to the
-target kappa directly, falling back to a log kappa chain from the neighbour's
+1/beta2 ~ 33 nm); a failed step is halved.  ``initial`` (a neighbouring solution)
+skips the wall-in and goes to the target kappa directly, falling back to a log kappa chain from the neighbour's
 kappa (or to the full start-up) if that fails.
 """
 
@@ -221,9 +221,8 @@ class BearingModel:
             cache = _SOLVERS.by_key = {}
         key = (self.pattern_key, name)
         if key not in cache:
-            for k in [k for k in cache if k[0] != self.pattern_key]:
-                if k[0] not in _PATTERNS:
-                    del cache[k]
+            for stale in [k for k in cache if k[0] != self.pattern_key and k[0] not in _PATTERNS]:
+                del cache[stale]  # its pattern was evicted: free the factorisation
             cache[key] = RefinedSolver(make_solver(name))
         return cache[key]
 
