@@ -32,10 +32,15 @@ def test_mesh_same_topology_for_every_width():
     pts, tets = reference_mesh("coarse")
     assert pts.shape == (a.p.shape[1], 3) and tets.shape == (a.t.shape[1], 4)
     assert np.isclose(pts[:, 2].max(), 1.0) and np.isclose(np.hypot(pts[:, 0], pts[:, 1]).max(), 0.1)
-    # graded toward the contact: the smallest theta cells are at theta = 0
+    # graded in theta: smallest cells at the contact edges (|theta| ~ 2.6 deg), at most 0.8 deg
+    # inside the contact, growing away from it and back to about a degree at the outflow cut
     th = np.unique(np.round(np.arctan2(a.p[0], a.p[1]), 12))
-    d = np.diff(th)
-    assert d[len(d) // 2] < 0.2 * d[0]
+    d = np.rad2deg(np.diff(th))
+    mid = np.rad2deg(np.abs(th[:-1] + th[1:]) / 2)
+    assert 2.3 < mid[np.argmin(d)] < 3.0 and d.max() > 20 * d.min()
+    assert np.all(d[mid < 2.5] < 0.85)
+    assert d[0] < 1.5 and d[0] < 0.2 * d.max()  # d[0]: at the outflow cut (theta = -40 deg)
+    assert np.any(th == 0.0)
 
 
 def test_assembled_tangent_matches_finite_differences():

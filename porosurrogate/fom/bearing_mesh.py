@@ -10,11 +10,15 @@ grid of hexahedra, each split into six tetrahedra, is mapped to
 so every width has the same topology, DOF numbering and boundary tags (what POD
 needs).  The wall is the plane y = R_o - delta, tangent to the ring at theta = 0.
 
-Grading (where the pressure has boundary layers): in theta toward the contact
-(uniform cells over |theta| <= theta_f, then geometric growth to the cuts),
-in r geometrically toward the lubricating surface r = R_o (where the surface open
-to the bath has a drainage boundary layer of thickness ~ sqrt(c_v L/U)) with a halved
-cell at the backing surface (the stress integral of the force balance), in zeta toward the side wall.
+Grading (where the fields have layers): in theta, uniform cells over the contact
+|theta| <= theta_f, then cells growing linearly with the distance from it and shrinking
+again toward each sector cut (``theta_points``): the outflow cut, where the clamp u = 0
+meets material that lost fluid in the contact, needs cells of about a degree (one 14-21 deg
+end cell there made a spurious suction layer that carried up to 60 % of the net
+backing-surface fluid load, docs/theory.md); in r geometrically toward the lubricating
+surface r = R_o (where the surface open to the bath has a drainage boundary layer of
+thickness ~ sqrt(c_v L/U)) with a cut cell at the backing surface (the stress integral of
+the force balance), in zeta toward the side wall.
 
 Named boundaries (facet indices): ``backing`` (r = R_i), ``lubricating``
 (r = R_o), ``symmetry`` (zeta = 0), ``side`` (zeta = 1), ``inflow``
@@ -28,6 +32,7 @@ default: the bearing's nondimensional length scale).
 from __future__ import annotations
 
 import dataclasses
+from typing import NamedTuple
 
 import numpy as np
 from skfem import MeshTet
@@ -35,52 +40,92 @@ from skfem import MeshTet
 from ..params import BearingGeometry, check_mesh_level
 from .mesh import graded_points
 
-# per level: (cells over the fine zone on each side, cells from the fine zone to each cut,
-#             cells through the thickness, cells across the half width,
-#             half-angle of the fine zone [deg], thickness end-cell ratio, width end-cell ratio)
+
+
+class Level(NamedTuple):
+    """Resolution of one mesh level (angles in degrees)."""
+
+    edge_deg: float  # theta cell size over the contact-edge bands (inlet and outlet wedges)
+    contact_deg: float  # largest theta cell inside the contact
+    growth: float  # away from the edges the cell size grows by ~ growth x the distance
+    outflow_cell_deg: float  # theta cell size reached at the outflow cut theta = -sector/2
+    inflow_cell_deg: float  # theta cell size reached at the inflow cut theta = +sector/2
+    n_r: int  # cells through the thickness
+    r_ratio: float  # largest / smallest of them (smallest at the lubricating surface)
+    n_z: int  # cells across the half width
+    z_ratio: float  # largest / smallest of them (smallest at the side wall)
+
+
+BACKING_CELL = 0.06  # the backing-surface cell through the thickness, relative to the largest
+
 LEVELS = {
-    "coarse": (5, 4, 6, 5, 4.0, 12.0, 20.0),
-    "default": (10, 6, 9, 8, 4.0, 30.0, 40.0),
-    "fine": (14, 8, 12, 11, 4.0, 45.0, 60.0),
+    "coarse": Level(0.2, 0.8, 0.6, 1.0, 8.0, 6, 12.0, 5, 20.0),
+    "default": Level(0.1, 0.4, 0.4, 1.0, 8.0, 6, 12.0, 8, 40.0),
+    "fine": Level(0.07, 0.3, 0.3, 0.7, 5.0, 9, 30.0, 11, 60.0),
 }
 
 
-def theta_points(level: str, sector_deg: float = 80.0) -> np.ndarray:
-    """Graded angles [rad] from -sector/2 to +sector/2, uniform over the fine zone."""
-    n_fine, n_out, _, _, fine_deg, _, _ = LEVELS[level]
-    half = np.deg2rad(sector_deg / 2.0)
-    tf = min(np.deg2rad(fine_deg), 0.5 * half)
-    dfine = tf / n_fine
-    # geometric growth from the fine cell size dfine to the cut in n_out cells
-    span = half - tf
-    # solve dfine * (q + q^2 + ... + q^n) = span for the growth factor q
-    lo, hi = 1.0, 10.0
-    for _ in range(200):
-        q = 0.5 * (lo + hi)
-        s = dfine * q * (q**n_out - 1.0) / (q - 1.0)
-        lo, hi = (q, hi) if s < span else (lo, q)
-    cells = dfine * q ** np.arange(1, n_out + 1)
-    cells *= span / cells.sum()
-    pos = np.concatenate([np.linspace(0.0, tf, n_fine + 1), tf + np.cumsum(cells)])
-    return np.concatenate([-pos[::-1], pos[1:]])
+def contact_edge_band(geometry: BearingGeometry) -> tuple[float, float]:
+    """Angles [deg] between which the rigid gap (R_o - delta) - R_o cos(theta) of the undeformed ring
+    rises from 0 (the rigid contact edge) to delta/10: the inlet and outlet wedges of the film."""
+    ro, d = geometry.outer_radius, geometry.interference
+    return tuple(float(np.rad2deg(np.arccos(1.0 - (d + g) / ro))) for g in (0.0, 0.1 * d))
+
+
+def _side(sizes, span: float) -> np.ndarray:
+    """Points on [0, span] [deg] whose cells follow the size function ``sizes``(t) [deg]:
+    equal integrals of 1/size per cell, the count rounded."""
+    t = np.linspace(0.0, span, 40001)
+    h = sizes(t)
+    n_of_t = np.concatenate([[0.0], np.cumsum(np.diff(t) / (0.5 * (h[1:] + h[:-1])))])
+    n = max(1, int(round(n_of_t[-1])))
+    return np.interp(np.linspace(0.0, n_of_t[-1], n + 1), n_of_t, t)
+
+
+def theta_points(level: str, geometry: BearingGeometry | None = None) -> np.ndarray:
+    """Graded angles [rad] from -sector/2 (outflow cut) to +sector/2 (inflow cut), with a vertex at 0.
+
+    Cell size h(|theta|) = min(edge + growth dist(|theta|, edge band), cut + growth dist(theta, cut)),
+    and at most ``contact_deg`` inside the contact: the film's inlet and outlet wedges (where
+    the gap opens from ~1 um to 10 um within ~0.1 deg and the penalty and the film hand the
+    load over) get the smallest cells, the sector cuts about a degree on the outflow side (the
+    clamp u = 0 meets material that lost or gained fluid in the contact; a 14-21 deg end cell
+    there made a spurious pressure layer carrying up to 60 % of the net backing-surface fluid
+    load, docs/theory.md)."""
+    g = geometry or BearingGeometry()
+    lv = LEVELS[level]
+    half = g.sector_deg / 2.0
+    lo, hi = contact_edge_band(g)
+
+    def sizes(cut_deg):
+        def h(t):
+            dist = np.maximum(lo - t, 0.0) + np.maximum(t - hi, 0.0)
+            out = np.minimum(lv.edge_deg + lv.growth * dist, cut_deg + lv.growth * (half - t))
+            return np.where(t < lo, np.minimum(out, lv.contact_deg), out)
+        return h
+
+    inflow = _side(sizes(lv.inflow_cell_deg), half)
+    outflow = _side(sizes(lv.outflow_cell_deg), half)
+    return np.deg2rad(np.concatenate([-outflow[::-1], inflow[1:]]))
 
 
 def _two_sided(n: int, ratio: float) -> np.ndarray:
     """n + 1 points on [0, 1]: geometric cells shrinking toward 1 (largest/smallest = ratio),
-    with the cell at 0 cut to 0.35 of its neighbour (the backing surface carries the stress integral of the
-    force-balance check and the clamped/free corner with the side wall)."""
+    and a cell at 0 of ``BACKING_CELL`` x the largest: the backing surface carries the stress
+    integral of the force-balance check, whose error is the P1 stress trace of that cell
+    (measured on coarse at kappa = 1e-15: 1.0 % with 0.35 x, 0.55 % with 0.15 x, 0.01 % with 0.06 x)."""
     if n < 3:
         return graded_points(n, ratio)
     q = ratio ** (1.0 / (n - 2))
-    h = np.concatenate([[0.35 * q ** (n - 2)], q ** np.arange(n - 1)[::-1]])
+    h = np.concatenate([[BACKING_CELL * q ** (n - 2)], q ** np.arange(n - 1)[::-1]])
     return np.concatenate([[0.0], np.cumsum(h) / h.sum()])
 
 
 def _parametric(level: str, geometry: BearingGeometry, length: float):
-    _, _, n_r, n_z, _, r_ratio, z_ratio = LEVELS[level]
-    th = theta_points(level, geometry.sector_deg)
-    r = (geometry.inner_radius + geometry.thickness * _two_sided(n_r, r_ratio)) / length
-    z = graded_points(n_z, z_ratio)
+    lv = LEVELS[level]
+    th = theta_points(level, geometry)
+    r = (geometry.inner_radius + geometry.thickness * _two_sided(lv.n_r, lv.r_ratio)) / length
+    z = graded_points(lv.n_z, lv.z_ratio)
     m = MeshTet.init_tensor(th, r, z)
     ri, ro = geometry.inner_radius / length, geometry.outer_radius / length
     half = np.deg2rad(geometry.sector_deg / 2.0)
