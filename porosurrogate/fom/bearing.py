@@ -98,6 +98,8 @@ class BearingOptions:
     max_iter: int = 60
     grow_below: int = 15  # a step converged in fewer iterations lets the next grow 1.5x
     max_halvings: int = 6  # of a continuation step
+    min_kappa_step: float = 0.01  # a log10 kappa step that must be smaller to converge ends the solve [decades]
+    min_wall_step: float = 1e-3  # likewise for the wall-in, fraction of delta
     reuse: float | None = None  # modified Newton (newton(reuse=...)); off: measured slower here
     contact: Contact = field(default_factory=Contact)
 
@@ -321,7 +323,7 @@ def _validate(material: Material, geometry: BearingGeometry):
 
 
 def _continue(model: BearingModel, x, path_from, path_to, set_param, solver, stats, counter, kind,
-              first_step, max_step, fmt, progress_bar=None):
+              first_step, max_step, min_step, fmt, progress_bar=None):
     """Adaptive continuation of one parameter from path_from to path_to (same units).
 
     Returns the converged state at path_to.  Every step starts from the last
@@ -329,7 +331,10 @@ def _continue(model: BearingModel, x, path_from, path_to, set_param, solver, sta
     26 against 9 Newton iterations for the log kappa step 1e-14 -> 1e-15 on coarse,
     docs/theory.md).  A failed step is halved (up to options.max_halvings times
     in a row); a step that converged in few iterations lets the next one grow by
-    1.5 (up to max_step)."""
+    1.5 (up to max_step).  A step that fails although it is below min_step ends the
+    solve: the continuation is creeping toward a limit point (turning point) of the
+    steady branch, where no step converges (measured on coarse near kappa = 3.8e-16:
+    successes at ever smaller steps, never six failures in a row)."""
     opt = model.options
     s = path_from
     sign = 1.0 if path_to >= path_from else -1.0
@@ -347,6 +352,12 @@ def _continue(model: BearingModel, x, path_from, path_to, set_param, solver, sta
             stats.add(st)
         except ConvergenceError as exc:
             failures += 1
+            if abs(s_new - s) < min_step:
+                set_param(s)
+                raise ConvergenceError(
+                    f"{exc} -- the continuation stalled at {kind} {fmt(s)}: a step of {abs(s_new - s):.2g} (below "
+                    f"{min_step:.2g}) did not converge; a limit point of the steady solution branch is likely near "
+                    "(docs/theory.md, section Bearing)", exc.history) from None
             if failures > opt.max_halvings:
                 set_param(s)
                 raise ConvergenceError(f"{exc} -- gave up after {failures - 1} step halvings from {kind} {fmt(s)}",
@@ -406,9 +417,9 @@ def solve_bearing(material: Material, geometry: BearingGeometry, mesh: str = "co
         d0 = -opt.start_gap / LENGTH
         model.set_wall(d0)
         x = _continue(model, x, d0, delta, model.set_wall, sol, stats, counter, "wall-in",
-                         opt.wall_first * delta, opt.wall_max * delta, fmt_d, bar)
+                      opt.wall_first * delta, opt.wall_max * delta, opt.min_wall_step * delta, fmt_d, bar)
         x = _continue(model, x, lk0, target_lk, set_lk, sol, stats, counter, "log kappa",
-                         opt.kappa_step, opt.kappa_step, fmt_lk, bar)
+                      opt.kappa_step, opt.kappa_step, opt.min_kappa_step, fmt_lk, bar)
         return x
 
     try:
@@ -433,7 +444,7 @@ def solve_bearing(material: Material, geometry: BearingGeometry, mesh: str = "co
                 if lk_init is not None and lk_init != target_lk:
                     set_lk(lk_init)
                     x = _continue(model, x_init, lk_init, target_lk, set_lk, sol, stats, counter, "log kappa",
-                                     0.5 * opt.kappa_step, opt.kappa_step, fmt_lk, bar)
+                                  0.5 * opt.kappa_step, opt.kappa_step, opt.min_kappa_step, fmt_lk, bar)
                 else:
                     x = startup()
     finally:
