@@ -8,6 +8,7 @@ import pytest
 
 from porosurrogate.fom.bearing import BearingModel, reference_mesh, solve_bearing
 from porosurrogate.fom.bearing_mesh import bearing_mesh
+from porosurrogate.fom.newton import ConvergenceError
 from porosurrogate.params import BearingGeometry, ParameterError, preset
 
 
@@ -149,27 +150,54 @@ def test_bad_input():
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason=(
-    "measured on coarse (16.7k DOFs): the BS fluid load fraction rises 0.14 -> 0.67 from 1e-13 to 1e-15 "
-    "but is not monotone below (0.51 at 3.2e-16, 0.67 at 1e-16): the net BS fluid load is the contact lobe "
-    "minus a long sub-ambient downstream tail whose size is set by unresolved drainage boundary layers"))
-def test_kappa_trend_and_width_trend():
-    """w = 3.5 mm: the backing-surface fluid load fraction rises monotonically as kappa falls
-    from 1e-13 to 1e-16; at 1e-15 the fluid/solid ratio rises with width (acceptance 4)."""
+def test_kappa_trend_to_1e_15():
+    """w = 3.5 mm: the fluid load fraction on both surfaces rises monotonically as kappa falls
+    from 1e-13 to 1e-15 in half decades, each solve seeded by the last (acceptance 4; measured on
+    coarse: BS 0.161, 0.283, 0.513, 0.701, 0.790)."""
     g = BearingGeometry(width=3.5e-3)
-    kappas = 10.0 ** np.arange(-13.0, -16.01, -0.5)
-    prev, frac = None, []
-    for k in kappas:
+    prev, bs, ls = None, [], []
+    for k in 10.0 ** np.arange(-13.0, -15.01, -0.5):
         prev = solve_bearing(preset("bearing", kappa=k), g, "coarse", initial=prev)
-        frac.append(prev.qoi["fluid_load_fraction_bs"])
+        bs.append(prev.qoi["fluid_load_fraction_bs"])
+        ls.append(prev.qoi["fluid_load_fraction_ls"])
         assert prev.qoi["force_balance_residual"] < 0.01
-    assert np.all(np.diff(frac) > 0), frac
-    ratios = []
+    assert np.all(np.diff(bs) > 0) and np.all(np.diff(ls) > 0), (bs, ls)
+    assert bs[0] < 0.2 < 0.7 < bs[-1]
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=False, raises=ConvergenceError, reason=(
+    "measured on coarse: the log kappa continuation stalls at a limit point of the steady branch near "
+    "kappa = 3.8e-16 (steps down to 0.01 decade fail; docs/theory.md, section Bearing)"))
+def test_kappa_trend_to_1e_16():
+    g = BearingGeometry(width=3.5e-3)
+    s = solve_bearing(preset("bearing", kappa=1e-15), g, "coarse")
+    t = solve_bearing(preset("bearing", kappa=1e-16), g, "coarse", initial=s)
+    assert t.qoi["fluid_load_fraction_bs"] > s.qoi["fluid_load_fraction_bs"]
+
+
+@pytest.fixture(scope="module")
+def width_ratios():
+    """Fluid/solid load ratios (BS, LS) at kappa = 1e-15 for w = 1.75, 3.5 and 7 mm (coarse)."""
+    out = []
     for w in (1.75e-3, 3.5e-3, 7e-3):
         s = solve_bearing(preset("bearing", kappa=1e-15), BearingGeometry(width=w), "coarse")
-        ratios.append((s.qoi["fluid_solid_ratio_bs"], s.qoi["fluid_solid_ratio_ls"]))
-    ratios = np.array(ratios)
-    assert np.all(np.diff(ratios[:, 0]) > 0) and np.all(np.diff(ratios[:, 1]) > 0), ratios
+        assert s.qoi["force_balance_residual"] < 0.01
+        out.append((s.qoi["fluid_solid_ratio_bs"], s.qoi["fluid_solid_ratio_ls"]))
+    return np.array(out)
+
+
+@pytest.mark.slow
+def test_width_trend_backing_surface(width_ratios):
+    """Fig. 7d: the BS fluid/solid ratio rises with width (measured on coarse: 1.73, 3.76, 5.16)."""
+    assert np.all(np.diff(width_ratios[:, 0]) > 0), width_ratios
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=False, reason=(
+    "measured on coarse: the LS fluid/solid ratio is 4.64, 5.15, 4.77 for 1.75, 3.5, 7 mm -- not monotone"))
+def test_width_trend_lubricating_surface(width_ratios):
+    assert np.all(np.diff(width_ratios[:, 1]) > 0), width_ratios
 
 
 # ---- command line -------------------------------------------------------------------
@@ -218,8 +246,38 @@ def test_cli_bearing_json_vtu_plot_and_sweep(tmp_path):
     assert {"u", "p"} <= set(mesh.point_data) and {"J", "von_mises", "gap", "film_pressure"} <= set(mesh.cell_data)
     assert p.stat().st_size > 10_000
     s = tmp_path / "s.json"
-    out = _cli("sweep", "--kappa-min", "1e-16", "--kappa-max", "1e-13", "--n", "7", "--width", "3.5e-3",
+    out = _cli("sweep", "--kappa-min", "1e-15", "--kappa-max", "1e-13", "--n", "5", "--width", "3.5e-3",
                "--json", str(s), "--plot", str(tmp_path / "s.png"), "--quiet")
     assert out.returncode == 0, out.stderr
     sw = json.loads(s.read_text())
-    assert len(sw["chains"]) == 1 and len(sw["chains"][0]["points"]) == 7
+    assert len(sw["chains"]) == 1 and len(sw["chains"][0]["points"]) == 5 and not sw["chains"][0]["failures"]
+
+
+def test_sweep_keeps_the_converged_points_of_a_chain_that_stops(tmp_path, monkeypatch, capsys):
+    """A point that does not converge ends its chain; the points before it are written and the
+    command reports a solver failure (exit status 1)."""
+    import json
+    from types import SimpleNamespace
+
+    from porosurrogate import cli
+    from porosurrogate.fom import bearing
+
+    def fake_solve(material, geometry, mesh="coarse", initial=None, **kw):
+        if material.kappa < 5e-15:
+            raise ConvergenceError("continuation step 1 (log kappa kappa=1e-15): line search failed", [1.0])
+        q = dict.fromkeys(("fluid_load_fraction_bs", "fluid_load_fraction_ls", "fluid_solid_ratio_bs",
+                           "fluid_solid_ratio_ls", "force_balance_residual"), material.kappa * 1e13)
+        return SimpleNamespace(qoi=q, stats={"newton_iterations": 3}, model=None,
+                               mesh_info={"level": mesh, "dofs": 1})
+
+    monkeypatch.setattr(bearing, "solve_bearing", fake_solve)
+    path = tmp_path / "s.json"
+    code = cli.main(["sweep", "--kappa-min", "1e-16", "--kappa-max", "1e-13", "--n", "4", "--width", "2e-3,3e-3",
+                     "--json", str(path), "--quiet"])
+    assert code == 1
+    err = capsys.readouterr().err
+    assert "2 of 2 chains stopped early" in err and "kappa = 1e-15" in err and len(err.strip().splitlines()) == 1
+    sw = json.loads(path.read_text())
+    for ch in sw["chains"]:
+        assert [p["kappa"] for p in ch["points"]] == pytest.approx([1e-13, 1e-14])
+        assert ch["failures"][0]["kappa"] == pytest.approx(1e-15) and "line search" in ch["failures"][0]["error"]

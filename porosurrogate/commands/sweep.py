@@ -33,7 +33,12 @@ def parse_widths(text: str) -> list[float]:
 
 
 def run(args) -> int:
+    """Chains descend in kappa, each solve seeded by the last.  A point that does not converge
+    ends its chain (the lower ones lie past it on the same branch); the converged points are
+    still written and plotted, the failure is recorded per chain ("failures") and reported as
+    a solver failure (exit status 1)."""
     from ..fom.bearing import solve_bearing
+    from ..fom.newton import ConvergenceError
 
     for name in ("kappa_min", "kappa_max"):
         v = getattr(args, name)
@@ -51,21 +56,27 @@ def run(args) -> int:
 
     with tqdm(total=len(widths) * len(kappas), desc="sweep", disable=args.quiet, leave=False) as bar:
         for (mat0, geo), w in zip(setups, widths):
-            prev, rows = None, []
+            prev, rows, failures = None, [], []
             for k in kappas:
-                sol = solve_bearing(mat0.replace(kappa=float(k)), geo, mesh=args.mesh, initial=prev,
-                                    solver=args.solver, progress=False,
-                                    model=None if prev is None else prev.model)
+                try:
+                    sol = solve_bearing(mat0.replace(kappa=float(k)), geo, mesh=args.mesh, initial=prev,
+                                        solver=args.solver, progress=False,
+                                        model=None if prev is None else prev.model)
+                except ConvergenceError as exc:
+                    failures.append({"kappa": float(k), "error": str(exc)})
+                    bar.update(len(kappas) - len(rows))
+                    break
                 rows.append({"kappa": float(k), "qoi": sol.qoi, "solver": sol.stats})
                 prev = sol
                 bar.update()
-            chains.append({"width": w, "points": rows, "mesh": prev.mesh_info})
+            chains.append({"width": w, "points": rows, "failures": failures,
+                           "mesh": {"level": args.mesh} if prev is None else prev.mesh_info})
     result = {"kappa": [float(k) for k in kappas], "widths": widths, "speed": args.speed,
               "interference": args.interference, "mesh": args.mesh, "chains": chains,
               "params": setups[0][0].to_dict()}
     if args.json:
         write_json(args.json, result)
-    if args.plot:
+    if args.plot and any(ch["points"] for ch in chains):
         from ..fom.bearing_plots import plot_sweep
 
         plot_sweep(result, args.plot)
@@ -77,5 +88,12 @@ def run(args) -> int:
             lines.append(f"    {r['kappa']:.2e}  {q['fluid_load_fraction_bs']:.3f}  {q['fluid_load_fraction_ls']:.3f}  "
                          f"{q['fluid_solid_ratio_bs']:.3f}  {q['fluid_solid_ratio_ls']:.3f}  "
                          f"{q['force_balance_residual']:.1e}  {r['solver']['newton_iterations']}")
+        for f in ch["failures"]:
+            lines.append(f"    {f['kappa']:.2e}  did not converge; the chain stops here")
     report(args, "\n".join(lines))
+    failed = [(ch["width"], f) for ch in chains for f in ch["failures"]]
+    if failed:
+        w, f = failed[0]
+        raise ConvergenceError(f"sweep: {len(failed)} of {len(chains)} chains stopped early (the converged points "
+                               f"were written); width {w * 1e3:.3g} mm at kappa = {f['kappa']:.3g}: {f['error']}", [])
     return 0
