@@ -10,15 +10,16 @@ grid of hexahedra, each split into six tetrahedra, is mapped to
 so every width has the same topology, DOF numbering and boundary tags (what POD
 needs).  The wall is the plane y = R_o - delta, tangent to the ring at theta = 0.
 
-Grading (where the fields have layers): in theta, uniform cells over the contact
-|theta| <= theta_f, then cells growing linearly with the distance from it and shrinking
-again toward each sector cut (``theta_points``): the outflow cut, where the clamp u = 0
-meets material that lost fluid in the contact, needs cells of about a degree (one 14-21 deg
-end cell there made a spurious suction layer that carried up to 60 % of the net
-backing-surface fluid load, docs/theory.md); in r geometrically toward the lubricating
-surface r = R_o (where the surface open to the bath has a drainage boundary layer of
-thickness ~ sqrt(c_v L/U)) with a cut cell at the backing surface (the stress integral of
-the force balance), in zeta toward the side wall.
+Grading (where the fields have layers): in theta a size function (``theta_points``) with
+the smallest cells over the contact-edge bands (the film's inlet and outlet wedges), capped
+inside the contact, growing linearly away from them and shrinking again toward each sector
+cut: the outflow cut, where the clamp u = 0 meets material that lost fluid in the contact,
+needs cells of about a degree (one 14-21 deg end cell there made a spurious suction layer
+that carried up to 60 % of the net backing-surface fluid load, docs/theory.md); in r
+geometrically toward the lubricating surface r = R_o (where the surface open to the bath has
+a drainage boundary layer of thickness ~ sqrt(c_v L/U)) with a thin cell at the backing
+surface (``BACKING_CELL``: the stress integral of the force balance), in zeta toward the
+side wall.
 
 Named boundaries (facet indices): ``backing`` (r = R_i), ``lubricating``
 (r = R_o), ``symmetry`` (zeta = 0), ``side`` (zeta = 1), ``inflow``
