@@ -166,14 +166,18 @@ def test_kappa_trend_to_1e_15():
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, raises=ConvergenceError, reason=(
-    "measured on coarse: the log kappa continuation stalls at a limit point of the steady branch near "
-    "kappa = 3.8e-16 (steps down to 0.01 decade fail; docs/theory.md, section Bearing)"))
-def test_kappa_trend_to_1e_16():
+def test_kappa_trend_below_the_limit_point():
+    """Gradual continuation below 1e-15 stalls at a limit point near 3.8e-16 (coarse); one jump
+    1e-15 -> 1e-16 lands on the low-kappa branch, where both fluid fractions are higher
+    (measured: BS 0.790 -> 0.882, LS 0.838 -> 0.981; force balance 1.1 %, over the 1 % of
+    acceptance 2 there)."""
     g = BearingGeometry(width=3.5e-3)
     s = solve_bearing(preset("bearing", kappa=1e-15), g, "coarse")
     t = solve_bearing(preset("bearing", kappa=1e-16), g, "coarse", initial=s)
-    assert t.qoi["fluid_load_fraction_bs"] > s.qoi["fluid_load_fraction_bs"]
+    assert t.stats["continuation_steps"] == 1
+    for k in ("fluid_load_fraction_bs", "fluid_load_fraction_ls"):
+        assert t.qoi[k] > s.qoi[k] + 0.05, k
+    assert t.qoi["force_balance_residual"] < 0.02
 
 
 @pytest.fixture(scope="module")
@@ -254,16 +258,19 @@ def test_cli_bearing_json_vtu_plot_and_sweep(tmp_path):
 
 
 def test_sweep_keeps_the_converged_points_of_a_chain_that_stops(tmp_path, monkeypatch, capsys):
-    """A point that does not converge ends its chain; the points before it are written and the
-    command reports a solver failure (exit status 1)."""
+    """A point that does not converge is recorded and its chain goes on from the last converged
+    state; the converged points are written and the command reports a solver failure (status 1)."""
     import json
     from types import SimpleNamespace
 
     from porosurrogate import cli
     from porosurrogate.fom import bearing
 
+    seeds = []
+
     def fake_solve(material, geometry, mesh="coarse", initial=None, **kw):
-        if material.kappa < 5e-15:
+        seeds.append(None if initial is None else initial.qoi["force_balance_residual"])
+        if 5e-16 < material.kappa < 5e-15:
             raise ConvergenceError("continuation step 1 (log kappa kappa=1e-15): line search failed", [1.0])
         q = dict.fromkeys(("fluid_load_fraction_bs", "fluid_load_fraction_ls", "fluid_solid_ratio_bs",
                            "fluid_solid_ratio_ls", "force_balance_residual"), material.kappa * 1e13)
@@ -276,8 +283,48 @@ def test_sweep_keeps_the_converged_points_of_a_chain_that_stops(tmp_path, monkey
                      "--json", str(path), "--quiet"])
     assert code == 1
     err = capsys.readouterr().err
-    assert "2 of 2 chains stopped early" in err and "kappa = 1e-15" in err and len(err.strip().splitlines()) == 1
+    assert "2 of 8 points did not converge" in err and "kappa = 1e-15" in err and len(err.strip().splitlines()) == 1
     sw = json.loads(path.read_text())
     for ch in sw["chains"]:
-        assert [p["kappa"] for p in ch["points"]] == pytest.approx([1e-13, 1e-14])
-        assert ch["failures"][0]["kappa"] == pytest.approx(1e-15) and "line search" in ch["failures"][0]["error"]
+        assert [p["kappa"] for p in ch["points"]] == pytest.approx([1e-13, 1e-14, 1e-16])
+        assert [f["kappa"] for f in ch["failures"]] == pytest.approx([1e-15])
+        assert "line search" in ch["failures"][0]["error"]
+    # 1e-16 was seeded by the last converged point, 1e-14 (its fake residual is 0.1)
+    assert seeds[:4] == [None, pytest.approx(1.0), pytest.approx(0.1), pytest.approx(0.1)]
+
+
+def test_continuation_jumps_past_a_stall_or_names_the_limit_point():
+    """_continue: steps that keep failing near a limit point end in one jump to the target from
+    the last converged state; if the jump fails too, the error names the limit point."""
+    from porosurrogate.fom.bearing import BearingOptions, _continue
+    from porosurrogate.fom.newton import NewtonStats
+
+    class Fold:
+        """Branches s > -15.4 and s < -15.6; Newton crosses the gap only in a jump of >= 0.5."""
+
+        options = BearingOptions()
+
+        def __init__(self):
+            self.param, self.labels = None, []
+
+        def newton(self, x, solver, label, stats):
+            self.labels.append(label)
+            s0, s1 = float(x[0]), self.param
+            same = (s0 > -15.4) == (s1 > -15.4)
+            if -15.6 <= s1 <= -15.4 or not (same or abs(s1 - s0) >= 0.5):
+                raise ConvergenceError(f"{label}: line search failed", [1.0])
+            stats.iterations += 3
+            return np.array([s1])
+
+    def run(target):
+        m = Fold()
+        x = _continue(m, np.array([-15.0]), -15.0, target, lambda v: setattr(m, "param", v), None, NewtonStats(),
+                      [0], "log kappa", 0.5, 1.0, 0.01, lambda v: f"{v:.3f}")
+        return m, x
+
+    m, x = run(-16.0)
+    assert x[0] == -16.0 and "jump to log kappa -16.000" in m.labels[-1]
+    assert sum("jump" in lab for lab in m.labels) == 1
+    with pytest.raises(ConvergenceError, match="limit point") as err:
+        run(-15.5)  # the target itself lies in the gap
+    assert "nor one jump to -15.500" in str(err.value)

@@ -33,10 +33,11 @@ def parse_widths(text: str) -> list[float]:
 
 
 def run(args) -> int:
-    """Chains descend in kappa, each solve seeded by the last.  A point that does not converge
-    ends its chain (the lower ones lie past it on the same branch); the converged points are
-    still written and plotted, the failure is recorded per chain ("failures") and reported as
-    a solver failure (exit status 1)."""
+    """Chains descend in kappa, each solve seeded by the last converged one.  A point that does
+    not converge is recorded per chain ("failures") and the chain goes on from the last
+    converged state (below a limit point the next point may be reachable in one jump,
+    docs/theory.md); the converged points are written and plotted, and any failure is
+    reported as a solver failure (exit status 1)."""
     from ..fom.bearing import solve_bearing
     from ..fom.newton import ConvergenceError
 
@@ -64,10 +65,9 @@ def run(args) -> int:
                                         model=None if prev is None else prev.model)
                 except ConvergenceError as exc:
                     failures.append({"kappa": float(k), "error": str(exc)})
-                    bar.update(len(kappas) - len(rows))
-                    break
-                rows.append({"kappa": float(k), "qoi": sol.qoi, "solver": sol.stats})
-                prev = sol
+                else:
+                    rows.append({"kappa": float(k), "qoi": sol.qoi, "solver": sol.stats})
+                    prev = sol
                 bar.update()
             chains.append({"width": w, "points": rows, "failures": failures,
                            "mesh": {"level": args.mesh} if prev is None else prev.mesh_info})
@@ -89,11 +89,12 @@ def run(args) -> int:
                          f"{q['fluid_solid_ratio_bs']:.3f}  {q['fluid_solid_ratio_ls']:.3f}  "
                          f"{q['force_balance_residual']:.1e}  {r['solver']['newton_iterations']}")
         for f in ch["failures"]:
-            lines.append(f"    {f['kappa']:.2e}  did not converge; the chain stops here")
+            lines.append(f"    {f['kappa']:.2e}  did not converge")
     report(args, "\n".join(lines))
     failed = [(ch["width"], f) for ch in chains for f in ch["failures"]]
     if failed:
         w, f = failed[0]
-        raise ConvergenceError(f"sweep: {len(failed)} of {len(chains)} chains stopped early (the converged points "
-                               f"were written); width {w * 1e3:.3g} mm at kappa = {f['kappa']:.3g}: {f['error']}", [])
+        raise ConvergenceError(f"sweep: {len(failed)} of {len(chains) * len(kappas)} points did not converge (the "
+                               f"converged points were written); first: width {w * 1e3:.3g} mm at kappa = "
+                               f"{f['kappa']:.3g}: {f['error']}", [])
     return 0

@@ -331,10 +331,12 @@ def _continue(model: BearingModel, x, path_from, path_to, set_param, solver, sta
     26 against 9 Newton iterations for the log kappa step 1e-14 -> 1e-15 on coarse,
     docs/theory.md).  A failed step is halved (up to options.max_halvings times
     in a row); a step that converged in few iterations lets the next one grow by
-    1.5 (up to max_step).  A step that fails although it is below min_step ends the
-    solve: the continuation is creeping toward a limit point (turning point) of the
-    steady branch, where no step converges (measured on coarse near kappa = 3.8e-16:
-    successes at ever smaller steps, never six failures in a row)."""
+    1.5 (up to max_step).  A step that fails although it is below min_step means the
+    continuation is creeping toward a limit point (turning point) of the steady branch,
+    where no step converges (measured on coarse near kappa = 3.8e-16: successes at ever
+    smaller steps, never six failures in a row).  Newton then tries one jump from the last
+    converged state straight to path_to (on coarse, 1e-15 -> 1e-16 converges in 19
+    iterations onto the low-kappa branch); if that fails too, the solve ends."""
     opt = model.options
     s = path_from
     sign = 1.0 if path_to >= path_from else -1.0
@@ -353,11 +355,14 @@ def _continue(model: BearingModel, x, path_from, path_to, set_param, solver, sta
         except ConvergenceError as exc:
             failures += 1
             if abs(s_new - s) < min_step:
+                jumped = _jump(model, x, path_to, set_param, solver, stats, counter, kind, fmt) if s_new != path_to else None
+                if jumped is not None:
+                    return jumped
                 set_param(s)
                 raise ConvergenceError(
                     f"{exc} -- the continuation stalled at {kind} {fmt(s)}: a step of {abs(s_new - s):.2g} (below "
-                    f"{min_step:.2g}) did not converge; a limit point of the steady solution branch is likely near "
-                    "(docs/theory.md, section Bearing)", exc.history) from None
+                    f"{min_step:.2g}) did not converge, nor one jump to {fmt(path_to)}; a limit point of the steady "
+                    "solution branch is likely near (docs/theory.md, section Bearing)", exc.history) from None
             if failures > opt.max_halvings:
                 set_param(s)
                 raise ConvergenceError(f"{exc} -- gave up after {failures - 1} step halvings from {kind} {fmt(s)}",
@@ -374,6 +379,19 @@ def _continue(model: BearingModel, x, path_from, path_to, set_param, solver, sta
         if st.iterations <= opt.grow_below:
             step = min(step * 1.5, max_step)
     return x
+
+
+def _jump(model, x, target, set_param, solver, stats, counter, kind, fmt):
+    """One Newton solve at ``target`` from the state x; the converged state, or None."""
+    set_param(target)
+    try:
+        st = NewtonStats()
+        xn = model.newton(x, solver, f"continuation step {counter[0] + 1} (jump to {kind} {fmt(target)})", st)
+    except ConvergenceError:
+        return None
+    stats.add(st)
+    counter[0] += 1
+    return xn
 
 
 def solve_bearing(material: Material, geometry: BearingGeometry, mesh: str = "coarse", initial=None,
