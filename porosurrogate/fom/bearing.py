@@ -342,33 +342,34 @@ def _continue(model: BearingModel, x, path_from, path_to, set_param, solver, sta
     sign = 1.0 if path_to >= path_from else -1.0
     step = min(first_step, abs(path_to - path_from))
     failures = 0
+    stall = None  # (size, error) of the failed step below min_step, once the jump to path_to is tried
     while sign * (path_to - s) > 1e-12 * max(1.0, abs(path_to)):
-        s_new = s + sign * min(step, abs(path_to - s))
+        s_new = s + sign * min(step, abs(path_to - s)) if stall is None else path_to
         if abs(path_to - s_new) < 0.25 * step:
             s_new = path_to
         set_param(s_new)
-        label = f"continuation step {counter[0] + 1} ({kind} {fmt(s_new)})"
+        jump = "jump to " if stall is not None else ""
+        label = f"continuation step {counter[0] + 1} ({jump}{kind} {fmt(s_new)})"
         try:
             st = NewtonStats()
             xn = model.newton(x, solver, label, st)
             stats.add(st)
         except ConvergenceError as exc:
             failures += 1
-            if abs(s_new - s) < min_step:
-                jumped = _jump(model, x, path_to, set_param, solver, stats, counter, kind, fmt) if s_new != path_to else None
-                if jumped is not None:
-                    return jumped
-                set_param(s)
+            set_param(s)
+            if stall is None and abs(s_new - s) < min_step and s_new != path_to:
+                stall = (abs(s_new - s), exc)
+                continue
+            if stall is not None or abs(s_new - s) < min_step:
+                size, first = stall or (abs(s_new - s), exc)
                 raise ConvergenceError(
-                    f"{exc} -- the continuation stalled at {kind} {fmt(s)}: a step of {abs(s_new - s):.2g} (below "
+                    f"{first} -- the continuation stalled at {kind} {fmt(s)}: a step of {size:.2g} (below "
                     f"{min_step:.2g}) did not converge, nor one jump to {fmt(path_to)}; a limit point of the steady "
-                    "solution branch is likely near (docs/theory.md, section Bearing)", exc.history) from None
+                    "solution branch is likely near (docs/theory.md, section Bearing)", first.history) from None
             if failures > opt.max_halvings:
-                set_param(s)
                 raise ConvergenceError(f"{exc} -- gave up after {failures - 1} step halvings from {kind} {fmt(s)}",
                                        exc.history) from None
             step *= 0.5
-            set_param(s)
             continue
         failures = 0
         counter[0] += 1
@@ -379,19 +380,6 @@ def _continue(model: BearingModel, x, path_from, path_to, set_param, solver, sta
         if st.iterations <= opt.grow_below:
             step = min(step * 1.5, max_step)
     return x
-
-
-def _jump(model, x, target, set_param, solver, stats, counter, kind, fmt):
-    """One Newton solve at ``target`` from the state x; the converged state, or None."""
-    set_param(target)
-    try:
-        st = NewtonStats()
-        xn = model.newton(x, solver, f"continuation step {counter[0] + 1} (jump to {kind} {fmt(target)})", st)
-    except ConvergenceError:
-        return None
-    stats.add(st)
-    counter[0] += 1
-    return xn
 
 
 def solve_bearing(material: Material, geometry: BearingGeometry, mesh: str = "coarse", initial=None,
