@@ -73,11 +73,9 @@ def contact_edge_band(geometry: BearingGeometry) -> tuple[float, float]:
     return tuple(float(np.rad2deg(np.arccos(1.0 - (d + g) / ro))) for g in (0.0, 0.1 * d))
 
 
-def _side(sizes, span: float) -> np.ndarray:
-    """Points on [0, span] [deg] whose cells follow the size function ``sizes``(t) [deg]:
-    equal integrals of 1/size per cell, the count rounded."""
-    t = np.linspace(0.0, span, 40001)
-    h = sizes(t)
+def _side(t: np.ndarray, h: np.ndarray) -> np.ndarray:
+    """Points on [t[0], t[-1]] [deg] whose cells follow the cell size h(t) [deg] sampled on the
+    fine grid t: equal integrals of 1/h per cell, the count rounded."""
     n_of_t = np.concatenate([[0.0], np.cumsum(np.diff(t) / (0.5 * (h[1:] + h[:-1])))])
     n = max(1, int(round(n_of_t[-1])))
     return np.interp(np.linspace(0.0, n_of_t[-1], n + 1), n_of_t, t)
@@ -97,16 +95,12 @@ def theta_points(level: str, geometry: BearingGeometry | None = None) -> np.ndar
     lv = LEVELS[level]
     half = g.sector_deg / 2.0
     lo, hi = contact_edge_band(g)
-
-    def sizes(cut_deg):
-        def h(t):
-            dist = np.maximum(lo - t, 0.0) + np.maximum(t - hi, 0.0)
-            out = np.minimum(lv.edge_deg + lv.growth * dist, cut_deg + lv.growth * (half - t))
-            return np.where(t < lo, np.minimum(out, lv.contact_deg), out)
-        return h
-
-    inflow = _side(sizes(lv.inflow_cell_deg), half)
-    outflow = _side(sizes(lv.outflow_cell_deg), half)
+    t = np.linspace(0.0, half, 40001)
+    near_edges = lv.edge_deg + lv.growth * (np.maximum(lo - t, 0.0) + np.maximum(t - hi, 0.0))
+    near_edges = np.where(t < lo, np.minimum(near_edges, lv.contact_deg), near_edges)
+    to_cut = lv.growth * (half - t)
+    inflow = _side(t, np.minimum(near_edges, lv.inflow_cell_deg + to_cut))
+    outflow = _side(t, np.minimum(near_edges, lv.outflow_cell_deg + to_cut))
     return np.deg2rad(np.concatenate([-outflow[::-1], inflow[1:]]))
 
 
