@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from porosurrogate.fom.bearing import BearingModel, reference_mesh, solve_bearing
-from porosurrogate.fom.bearing_mesh import bearing_mesh
+from porosurrogate.fom.bearing_mesh import bearing_mesh, theta_points
 from porosurrogate.fom.newton import ConvergenceError
 from porosurrogate.params import BearingGeometry, ParameterError, preset
 
@@ -42,6 +42,10 @@ def test_mesh_same_topology_for_every_width():
     assert np.all(d[mid < 2.5] < 0.85)
     assert d[0] < 1.5 and d[0] < 0.2 * d.max()  # d[0]: at the outflow cut (theta = -40 deg)
     assert np.any(th == 0.0)
+    # default grows more slowly downstream (theta < 0, the backing-surface tail) than upstream
+    th = np.rad2deg(theta_points("default"))
+    d, down = np.diff(th), th[1:] <= 0.0
+    assert down.sum() > (~down).sum() and d[down].max() < 0.6 * d[~down].max()
 
 
 def test_assembled_tangent_matches_finite_differences():
@@ -305,10 +309,11 @@ def test_continuation_jumps_past_a_stall_or_names_the_limit_point():
         options = BearingOptions()
 
         def __init__(self):
-            self.param, self.labels = None, []
+            self.param, self.labels, self.finals = None, [], []
 
-        def newton(self, x, solver, label, stats):
+        def newton(self, x, solver, label, stats, final=True):
             self.labels.append(label)
+            self.finals.append(final)
             s0, s1 = float(x[0]), self.param
             same = (s0 > -15.4) == (s1 > -15.4)
             if -15.6 <= s1 <= -15.4 or not (same or abs(s1 - s0) >= 0.5):
@@ -324,6 +329,7 @@ def test_continuation_jumps_past_a_stall_or_names_the_limit_point():
 
     m, x = run(-16.0)
     assert x[0] == -16.0 and "jump to log kappa -16.000" in m.labels[-1]
+    assert m.finals[-1] and not any(m.finals[:-1])  # only the step to the target converges to rtol
     assert sum("jump" in lab for lab in m.labels) == 1
     with pytest.raises(ConvergenceError, match="limit point") as err:
         run(-15.5)  # the target itself lies in the gap

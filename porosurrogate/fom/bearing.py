@@ -91,6 +91,9 @@ class BearingOptions:
     # [decades]; None = off: the cap already bounds the overshoot and every limit tried (2, 4, 8)
     # cost iterations (docs/theory.md (section "Bearing"))
     rtol: float = 1e-8  # relative to r_ref
+    rtol_path: float = 1e-3  # the same for the continuation steps before the last one (their states are only
+    # starting points: measured on coarse at kappa = 1e-15, 61 instead of 70 Newton iterations from the start and
+    # the QoIs unchanged to 6 digits; 1e-2 cost more in the last step)
     atol: float = 1e-8  # nondimensional residual norm (a nodal force of 3e-10 N)
     stagnation: float = 1e-4  # accept a floor the line search cannot get below, if under stagnation * r_ref
     # (3e-6 N on loads of ~0.1 N; reached at kappa <= 3e-16 where the solve loses digits)
@@ -245,9 +248,12 @@ class BearingModel:
         d = law.beta * np.abs(dh[active]).max()
         return float(min(1.0, opt.max_decades / d))
 
-    def newton(self, x0, solver, label, stats: NewtonStats):
+    def newton(self, x0, solver, label, stats: NewtonStats, final: bool = True):
+        """Newton from x0 to options.rtol (``final``) or to options.rtol_path (a continuation step
+        whose state is only the start of the next)."""
         opt = self.options
-        x, st = newton(self.problem, x0, solver, rtol=opt.rtol, atol=opt.atol, max_iter=opt.max_iter, r_ref=opt.r_ref,
+        rtol = opt.rtol if final else max(opt.rtol, opt.rtol_path)
+        x, st = newton(self.problem, x0, solver, rtol=rtol, atol=opt.atol, max_iter=opt.max_iter, r_ref=opt.r_ref,
                        step_limit=None if opt.max_decades is None else self.step_limit, max_halvings=10, reuse=opt.reuse,
                        stagnation=opt.stagnation,
                        label=label)
@@ -323,10 +329,11 @@ def _validate(material: Material, geometry: BearingGeometry):
 
 
 def _continue(model: BearingModel, x, path_from, path_to, set_param, solver, stats, counter, kind,
-              first_step, max_step, min_step, fmt, progress_bar=None):
+              first_step, max_step, min_step, fmt, progress_bar=None, final=True):
     """Adaptive continuation of one parameter from path_from to path_to (same units).
 
-    Returns the converged state at path_to.  Every step starts from the last
+    Returns the converged state at path_to.  Steps short of path_to (and the step to it unless
+    ``final``: another path follows) converge to options.rtol_path only.  Every step starts from the last
     converged state (a secant extrapolation of the last two was measured worse:
     26 against 9 Newton iterations for the log kappa step 1e-14 -> 1e-15 on coarse,
     docs/theory.md).  A failed step is halved (up to options.max_halvings times
@@ -352,7 +359,7 @@ def _continue(model: BearingModel, x, path_from, path_to, set_param, solver, sta
         label = f"continuation step {counter[0] + 1} ({jump}{kind} {fmt(s_new)})"
         try:
             st = NewtonStats()
-            xn = model.newton(x, solver, label, st)
+            xn = model.newton(x, solver, label, st, final=final and s_new == path_to)
             stats.add(st)
         except ConvergenceError as exc:
             failures += 1
@@ -423,7 +430,8 @@ def solve_bearing(material: Material, geometry: BearingGeometry, mesh: str = "co
         d0 = -opt.start_gap / LENGTH
         model.set_wall(d0)
         x = _continue(model, x, d0, delta, model.set_wall, sol, stats, counter, "wall-in",
-                      opt.wall_first * delta, opt.wall_max * delta, opt.min_wall_step * delta, fmt_d, bar)
+                      opt.wall_first * delta, opt.wall_max * delta, opt.min_wall_step * delta, fmt_d, bar,
+                      final=lk0 == target_lk)
         x = _continue(model, x, lk0, target_lk, set_lk, sol, stats, counter, "log kappa",
                       opt.kappa_step, opt.kappa_step, opt.min_kappa_step, fmt_lk, bar)
         return x

@@ -48,7 +48,8 @@ class Level(NamedTuple):
 
     edge_deg: float  # theta cell size over the contact-edge bands (inlet and outlet wedges)
     contact_deg: float  # largest theta cell inside the contact
-    growth: float  # away from the edges the cell size grows by ~ growth x the distance
+    outflow_growth: float  # downstream of the edges (theta < 0) the cell size grows by ~ this x the distance
+    inflow_growth: float  # the same upstream (theta > 0)
     outflow_cell_deg: float  # theta cell size reached at the outflow cut theta = -sector/2
     inflow_cell_deg: float  # theta cell size reached at the inflow cut theta = +sector/2
     n_r: int  # cells through the thickness
@@ -59,10 +60,13 @@ class Level(NamedTuple):
 
 BACKING_CELL = 0.06  # the backing-surface cell through the thickness, relative to the largest
 
+# default grows more slowly downstream, where the backing-surface load has its tail (against fine at
+# kappa = 1e-15: BS fluid/solid load 6.2 %/7.2 % off with growth 0.4 there, 2.3 %/1.7 % with 0.25;
+# a slower growth upstream too moved the solid LS load 9 % away from fine, docs/theory.md)
 LEVELS = {
-    "coarse": Level(0.2, 0.8, 0.6, 1.0, 8.0, 6, 12.0, 5, 20.0),
-    "default": Level(0.1, 0.4, 0.4, 1.0, 8.0, 6, 12.0, 8, 40.0),
-    "fine": Level(0.07, 0.3, 0.3, 0.7, 5.0, 9, 30.0, 11, 60.0),
+    "coarse": Level(0.2, 0.8, 0.6, 0.6, 1.0, 8.0, 6, 12.0, 5, 20.0),
+    "default": Level(0.1, 0.4, 0.25, 0.4, 1.0, 8.0, 6, 12.0, 8, 40.0),
+    "fine": Level(0.07, 0.3, 0.3, 0.3, 0.7, 5.0, 9, 30.0, 11, 60.0),
 }
 
 
@@ -85,6 +89,7 @@ def theta_points(level: str, geometry: BearingGeometry | None = None) -> np.ndar
     """Graded angles [rad] from -sector/2 (outflow cut) to +sector/2 (inflow cut), with a vertex at 0.
 
     Cell size h(|theta|) = min(edge + growth dist(|theta|, edge band), cut + growth dist(theta, cut)),
+    with the growth of each side (``outflow_growth`` for theta < 0, ``inflow_growth`` for theta > 0),
     and at most ``contact_deg`` inside the contact: the film's inlet and outlet wedges (where
     the gap opens from ~1 um to 10 um within ~0.1 deg and the penalty and the film hand the
     load over) get the smallest cells, the sector cuts about a degree on the outflow side (the
@@ -96,11 +101,14 @@ def theta_points(level: str, geometry: BearingGeometry | None = None) -> np.ndar
     half = g.sector_deg / 2.0
     lo, hi = contact_edge_band(g)
     t = np.linspace(0.0, half, 40001)
-    near_edges = lv.edge_deg + lv.growth * (np.maximum(lo - t, 0.0) + np.maximum(t - hi, 0.0))
-    near_edges = np.where(t < lo, np.minimum(near_edges, lv.contact_deg), near_edges)
-    to_cut = lv.growth * (half - t)
-    inflow = _side(t, np.minimum(near_edges, lv.inflow_cell_deg + to_cut))
-    outflow = _side(t, np.minimum(near_edges, lv.outflow_cell_deg + to_cut))
+
+    def side(growth, cut_deg):
+        near_edges = lv.edge_deg + growth * (np.maximum(lo - t, 0.0) + np.maximum(t - hi, 0.0))
+        near_edges = np.where(t < lo, np.minimum(near_edges, lv.contact_deg), near_edges)
+        return _side(t, np.minimum(near_edges, cut_deg + growth * (half - t)))
+
+    outflow = side(lv.outflow_growth, lv.outflow_cell_deg)
+    inflow = side(lv.inflow_growth, lv.inflow_cell_deg)
     return np.deg2rad(np.concatenate([-outflow[::-1], inflow[1:]]))
 
 
