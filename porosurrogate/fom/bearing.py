@@ -278,6 +278,9 @@ class RefinedSolver:
         self._A = A
         self.solver.factorize(A)
 
+    def forget_analysis(self):
+        self.solver.forget_analysis()
+
     def solve(self, b):
         x = self.solver.solve(b)
         nb = np.linalg.norm(b)
@@ -407,6 +410,11 @@ def solve_bearing(material: Material, geometry: BearingGeometry, mesh: str = "co
         model = BearingModel(material, geometry, mesh, options, elastic)
     opt = model.options
     sol = model.linear_solver(solver)
+    if initial is None:
+        # a cold start analyses its own first matrix: reusing the analysis (value-dependent scaling
+        # and matching) of another model's matrix segfaulted in PARDISO's numeric factorisation
+        # (slow test suite: a coarse kappa chain, then a campaign at other widths, one process)
+        sol.forget_analysis()
     stats = NewtonStats()
     counter = [0]
     target_lk = math.log10(material.kappa)

@@ -4,7 +4,8 @@
 ``name="auto"`` picks PARDISO when pypardiso imports, else MUMPS, else SuperLU
 with the MMD_AT_PLUS_A fill-reducing ordering (scipy's default COLAMD is
 unusable at bearing sizes, DESIGN.md section 5).  PARDISO's symbolic analysis
-is done once per sparsity pattern and reused for every numeric factorisation.
+is done once per sparsity pattern and reused for every numeric factorisation until
+``forget_analysis()`` (the bearing calls it at every cold start).
 """
 
 from __future__ import annotations
@@ -47,6 +48,9 @@ class SuperLUSolver:
     def solve(self, b: np.ndarray) -> np.ndarray:
         return self._lu.solve(b)
 
+    def forget_analysis(self):
+        """Nothing to forget: every factorisation is analysed afresh."""
+
 
 class PardisoSolver:
     """MKL PARDISO, real nonsymmetric (mtype 11); analysis once per pattern."""
@@ -74,6 +78,11 @@ class PardisoSolver:
         self._ps._call_pardiso(A, rhs)
         self._A = A
 
+    def forget_analysis(self):
+        """Redo the symbolic analysis at the next factorisation (it also fixes the scaling and
+        matching from that matrix's values)."""
+        self._pattern = None
+
     def solve(self, b: np.ndarray) -> np.ndarray:
         self._ps.set_phase(33)
         x = self._ps._call_pardiso(self._A, np.asfortranarray(b.reshape(-1, 1)))
@@ -99,6 +108,10 @@ class MumpsSolver:
         key = (A.shape, A.nnz, hash(A.indptr.tobytes()), hash(A.indices.tobytes()))
         self._ctx.factor(A.tocoo(), ordering=self._ordering, reuse_analysis=key == self._pattern)
         self._pattern = key
+
+    def forget_analysis(self):
+        """Redo the analysis at the next factorisation."""
+        self._pattern = None
 
     def solve(self, b):
         return np.asarray(self._ctx.solve(np.ascontiguousarray(b))).ravel()
