@@ -279,6 +279,7 @@ class RefinedSolver:
         self.solver.factorize(A)
 
     def forget_analysis(self):
+        """The next factorisation redoes the wrapped solver's symbolic analysis."""
         self.solver.forget_analysis()
 
     def solve(self, b):
@@ -367,10 +368,11 @@ def _continue(model: BearingModel, x, path_from, path_to, set_param, solver, sta
         except ConvergenceError as exc:
             failures += 1
             set_param(s)
-            if stall is None and abs(s_new - s) < min_step and s_new != path_to:
+            small = abs(s_new - s) < min_step
+            if stall is None and small and s_new != path_to:
                 stall = (abs(s_new - s), exc)
                 continue
-            if stall is not None or abs(s_new - s) < min_step:
+            if stall is not None or small:
                 size, first = stall or (abs(s_new - s), exc)
                 raise ConvergenceError(
                     f"{first} -- the continuation stalled at {kind} {fmt(s)}: a step of {size:.2g} (below "

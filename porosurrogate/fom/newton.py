@@ -89,7 +89,7 @@ def newton(problem, x0: np.ndarray, solver, rtol: float = 1e-9, atol: float = 1e
     tol = max(rtol * ref, atol)
     stats.history.append(norm)
     chord = False  # next correction from the last factorisation (modified Newton)
-    last_full = True  # the last correction's first trial was accepted: assemble the tangent with the next one
+    first_trial_taken = True  # the last correction's first trial was accepted: assemble the tangent with the next one
     while norm > tol:
         if stats.iterations >= max_iter:
             raise ConvergenceError(
@@ -136,7 +136,7 @@ def newton(problem, x0: np.ndarray, solver, rtol: float = 1e-9, atol: float = 1e
             # the tangent is assembled with the first trial only, and only if the last correction's
             # first trial was accepted (after a halved one the next is usually halved too); other trials are
             # checked on the residual alone and the tangent assembled once one is accepted
-            rt, At = problem.evaluate(xt, want_matrix=(k == 0 and reuse is None and last_full))
+            rt, At = problem.evaluate(xt, want_matrix=(k == 0 and reuse is None and first_trial_taken))
             stats.assembly_seconds += time.perf_counter() - t0
             nt = float(np.linalg.norm(rt[free]))
             if np.isfinite(nt) and (nt < norm or nt <= tol or small_step):
@@ -151,7 +151,7 @@ def newton(problem, x0: np.ndarray, solver, rtol: float = 1e-9, atol: float = 1e
                 stats.history,
             )
         stats.iterations += 1
-        last_full = k == 0
+        first_trial_taken = k == 0
         if not (nt < norm or nt <= tol or small_step):
             break  # stagnated at the round-off floor
         if reuse is not None and nt <= reuse * norm and not small_step:
