@@ -42,6 +42,12 @@ def test_mesh_same_topology_for_every_width():
     assert np.all(d[mid < 2.5] < 0.85)
     assert d[0] < 1.5 and d[0] < 0.2 * d.max()  # d[0]: at the outflow cut (theta = -40 deg)
     assert np.any(th == 0.0)
+    # graded in r toward both surfaces: backing_cell at r = R_i, growing smoothly (no jump from a thin
+    # cell to the largest one, which biased the backing-surface load split), smallest at r = R_o
+    rr = np.unique(np.round(r, 9))
+    dr = np.diff(rr)
+    assert np.isclose(dr[0], 0.1, rtol=0.1) and dr[-1] < dr[0] and dr.max() > 5 * dr[-1]
+    assert np.all(dr[1:] / dr[:-1] < 1.7) and np.argmax(dr) not in (0, dr.size - 1)
     # default grows more slowly downstream (theta < 0, the backing-surface tail) than upstream
     th = np.rad2deg(theta_points("default"))
     d, down = np.diff(th), th[1:] <= 0.0

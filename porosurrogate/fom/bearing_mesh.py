@@ -17,9 +17,10 @@ cut: the outflow cut, where the clamp u = 0 meets material that lost fluid in th
 needs cells of about a degree (one 14-21 deg end cell there made a spurious suction layer
 that carried up to 60 % of the net backing-surface fluid load, docs/theory.md); in r
 geometrically toward the lubricating surface r = R_o (where the surface open to the bath has
-a drainage boundary layer of thickness ~ sqrt(c_v L/U)) with a thin cell at the backing
-surface (``BACKING_CELL``: the stress integral of the force balance), in zeta toward the
-side wall.
+a drainage boundary layer of thickness ~ sqrt(c_v L/U)) and, from ``backing_cell`` at the
+backing surface, geometrically away from it (``_radial_points``: the clamped, impermeable
+backing surface carries the backing-surface loads and the stress integral of the force
+balance, and their fluid/solid split needs the grading), in zeta toward the side wall.
 
 Named boundaries (facet indices): ``backing`` (r = R_i), ``lubricating``
 (r = R_o), ``symmetry`` (zeta = 0), ``side`` (zeta = 1), ``inflow``
@@ -52,21 +53,23 @@ class Level(NamedTuple):
     inflow_growth: float  # the same upstream (theta > 0)
     outflow_cell_deg: float  # theta cell size reached at the outflow cut theta = -sector/2
     inflow_cell_deg: float  # theta cell size reached at the inflow cut theta = +sector/2
-    n_r: int  # cells through the thickness
+    n_r: int  # cells of the grading toward the lubricating surface (the largest, at the backing
+    # surface, is itself graded from backing_cell)
     r_ratio: float  # largest / smallest of them (smallest at the lubricating surface)
     n_z: int  # cells across the half width
     z_ratio: float  # largest / smallest of them (smallest at the side wall)
+    backing_cell: float  # r cell at the backing surface [fraction of the thickness]
 
 
-BACKING_CELL = 0.06  # the backing-surface cell through the thickness, relative to the largest
+BACKING_GROWTH = 1.6  # ratio of neighbouring r cells away from the backing surface
 
 # default grows more slowly downstream, where the backing-surface load has its tail (against fine at
 # kappa = 1e-15: BS fluid/solid load 6.2 %/7.2 % off with growth 0.4 there, 2.3 %/1.7 % with 0.25;
 # a slower growth upstream too moved the solid LS load 9 % away from fine, docs/theory.md)
 LEVELS = {
-    "coarse": Level(0.2, 0.8, 0.6, 0.6, 1.0, 8.0, 6, 12.0, 5, 20.0),
-    "default": Level(0.1, 0.4, 0.25, 0.4, 1.0, 8.0, 6, 12.0, 8, 40.0),
-    "fine": Level(0.07, 0.3, 0.3, 0.3, 0.7, 5.0, 9, 30.0, 11, 60.0),
+    "coarse": Level(0.2, 0.8, 0.6, 0.6, 1.0, 8.0, 6, 12.0, 5, 20.0, 0.05),
+    "default": Level(0.1, 0.4, 0.25, 0.4, 1.0, 8.0, 6, 12.0, 8, 40.0, 0.05),
+    "fine": Level(0.07, 0.3, 0.3, 0.3, 0.7, 5.0, 9, 30.0, 11, 60.0, 0.025),
 }
 
 
@@ -112,22 +115,33 @@ def theta_points(level: str, geometry: BearingGeometry | None = None) -> np.ndar
     return np.deg2rad(np.concatenate([-outflow[::-1], inflow[1:]]))
 
 
-def _two_sided(n: int, ratio: float) -> np.ndarray:
-    """n + 1 points on [0, 1]: geometric cells shrinking toward 1 (largest/smallest = ratio),
-    and a cell at 0 of ``BACKING_CELL`` x the largest: the backing surface carries the stress
-    integral of the force-balance check, whose error is the P1 stress trace of that cell
-    (measured on coarse at kappa = 1e-15: 1.0 % with 0.35 x, 0.55 % with 0.15 x, 0.01 % with 0.06 x)."""
-    if n < 3:
-        return graded_points(n, ratio)
-    q = ratio ** (1.0 / (n - 2))
-    h = np.concatenate([[BACKING_CELL * q ** (n - 2)], q ** np.arange(n - 1)[::-1]])
-    return np.concatenate([[0.0], np.cumsum(h) / h.sum()])
+def _radial_points(lv: Level) -> np.ndarray:
+    """Points on [0, 1] (0 = backing surface, 1 = lubricating surface): n_r - 1 geometric cells
+    shrinking toward 1 (largest / smallest = r_ratio), and in place of the largest (at 0) cells
+    growing by BACKING_GROWTH from ``backing_cell``.
+
+    The backing surface is clamped and impermeable; at low kappa the layer is nearly undrained
+    (incompressible), so the normal strain vanishes there and the normal traction passes from the
+    solid to the pore pressure over a layer the grading must resolve.  Measured on coarse at
+    kappa = 1e-15 (w = 3.5 mm): the fluid/solid backing-surface load was 0.121/0.032 N with one
+    thin cell (0.06 x the next) and ranged over 0.11-0.22 N of fluid load as that cell's size
+    varied, while this grading converges: 0.118/0.034, 0.111/0.038, 0.109/0.039, 0.108/0.039 N
+    for backing cells of 0.1, 0.05, 0.025 and 0.0125 of the thickness (docs/theory.md)."""
+    n = lv.n_r - 1
+    q = lv.r_ratio ** (1.0 / (n - 1)) if n > 1 else 1.0
+    h = q ** np.arange(n)[::-1]
+    h = h / h.sum()
+    largest = h[0]
+    m = max(1, int(round(np.log1p(largest * (BACKING_GROWTH - 1.0) / lv.backing_cell) / np.log(BACKING_GROWTH))))
+    inner = BACKING_GROWTH ** np.arange(m)
+    inner *= largest / inner.sum()
+    return np.concatenate([[0.0], np.cumsum(np.concatenate([inner, h[1:]]))])
 
 
 def _parametric(level: str, geometry: BearingGeometry, length: float):
     lv = LEVELS[level]
     th = theta_points(level, geometry)
-    r = (geometry.inner_radius + geometry.thickness * _two_sided(lv.n_r, lv.r_ratio)) / length
+    r = (geometry.inner_radius + geometry.thickness * _radial_points(lv)) / length
     z = graded_points(lv.n_z, lv.z_ratio)
     m = MeshTet.init_tensor(th, r, z)
     ri, ro = geometry.inner_radius / length, geometry.outer_radius / length
