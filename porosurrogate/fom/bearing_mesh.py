@@ -69,7 +69,7 @@ BACKING_GROWTH = 1.6  # ratio of neighbouring r cells away from the backing surf
 LEVELS = {
     "coarse": Level(0.2, 0.8, 0.6, 0.6, 1.0, 8.0, 6, 12.0, 5, 20.0, 0.05),
     "default": Level(0.1, 0.4, 0.25, 0.4, 1.0, 8.0, 6, 12.0, 8, 40.0, 0.05),
-    "fine": Level(0.07, 0.3, 0.3, 0.3, 0.7, 5.0, 9, 30.0, 11, 60.0, 0.025),
+    "fine": Level(0.07, 0.3, 0.3, 0.3, 0.7, 5.0, 9, 30.0, 11, 60.0, 0.04),
 }
 
 
