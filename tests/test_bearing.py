@@ -160,34 +160,22 @@ def test_bad_input():
 
 
 @pytest.mark.slow
-def test_kappa_trend_to_1e_15():
+def test_kappa_trend_to_1e_16():
     """w = 3.5 mm: the fluid load fraction on both surfaces rises monotonically as kappa falls
-    from 1e-13 to 1e-15 in half decades, each solve seeded by the last (acceptance 4; measured on
-    coarse: BS 0.161, 0.283, 0.513, 0.701, 0.790)."""
+    from 1e-13 to 1e-16 in half decades, each solve seeded by the last, and the force balance
+    holds to 1 % at every point (acceptance 2 and 4; measured on coarse: BS 0.174, 0.289,
+    0.481, 0.637, 0.743, 0.837, 0.945; force balance <= 0.83 %)."""
     g = BearingGeometry(width=3.5e-3)
     prev, bs, ls = None, [], []
-    for k in 10.0 ** np.arange(-13.0, -15.01, -0.5):
+    for k in 10.0 ** np.arange(-13.0, -16.01, -0.5):
         prev = solve_bearing(preset("bearing", kappa=k), g, "coarse", initial=prev)
         bs.append(prev.qoi["fluid_load_fraction_bs"])
         ls.append(prev.qoi["fluid_load_fraction_ls"])
-        assert prev.qoi["force_balance_residual"] < 0.01
+        assert prev.qoi["force_balance_residual"] < 0.01, k
     assert np.all(np.diff(bs) > 0) and np.all(np.diff(ls) > 0), (bs, ls)
-    assert bs[0] < 0.2 < 0.7 < bs[-1]
-
-
-@pytest.mark.slow
-def test_kappa_trend_below_the_limit_point():
-    """Gradual continuation below 1e-15 stalls at a limit point near 3.8e-16 (coarse); one jump
-    1e-15 -> 1e-16 lands on the low-kappa branch, where both fluid fractions are higher
-    (measured: BS 0.790 -> 0.882, LS 0.838 -> 0.981; force balance 1.1 %, over the 1 % of
-    acceptance 2 there)."""
-    g = BearingGeometry(width=3.5e-3)
-    s = solve_bearing(preset("bearing", kappa=1e-15), g, "coarse")
-    t = solve_bearing(preset("bearing", kappa=1e-16), g, "coarse", initial=s)
-    assert t.stats["continuation_steps"] == 1
-    for k in ("fluid_load_fraction_bs", "fluid_load_fraction_ls"):
-        assert t.qoi[k] > s.qoi[k] + 0.05, k
-    assert t.qoi["force_balance_residual"] < 0.02
+    assert bs[0] < 0.2 < 0.9 < bs[-1]
+    # Fig. 5: the steepest half decade is in the transition (between 1e-13 and 3.2e-15)
+    assert np.argmax(np.diff(bs)) <= 2, bs
 
 
 @pytest.fixture(scope="module")
@@ -340,3 +328,46 @@ def test_continuation_jumps_past_a_stall_or_names_the_limit_point():
     with pytest.raises(ConvergenceError, match="limit point") as err:
         run(-15.5)  # the target itself lies in the gap
     assert "nor one jump to -15.500" in str(err.value)
+
+
+# ---- transfer between levels (nested iteration) -----------------------------------------
+def test_prolongate_is_exact_for_the_source_fields():
+    """coarse -> default reproduces a displacement quadratic and a pore pressure linear in the
+    physical coordinates exactly (the source's P2 / P1 spaces contain them), also at target
+    points on the curved surfaces outside the source's faceted ones; coarse -> coarse is the
+    identity."""
+    from porosurrogate.fom.transfer import prolongate
+
+    g = BearingGeometry(width=3.5e-3)
+    mc = BearingModel(preset("bearing"), g, "coarse")
+    md = BearingModel(preset("bearing"), g, "default")
+
+    def field(model):
+        X, Y, Z = model.space.nodes2_coordinates().T
+        u = np.stack([X * (Y - 98.0), (Y - 98.0) ** 2, Z * X], axis=1)
+        x, y, z = model.mesh.p
+        return np.concatenate([u.ravel(), 3.0 * x - 0.5 * (y - 98.0) + 2.0 * z])
+
+    xc = field(mc)
+    np.testing.assert_allclose(prolongate(xc, mc, mc), xc, atol=1e-10)
+    np.testing.assert_allclose(prolongate(xc, mc, md), field(md), atol=1e-10)
+
+
+@pytest.mark.slow
+def test_default_nested_start_matches_the_continuation_on_default():
+    """A cold `default` solve started from the coarse solution (nested iteration) converges to
+    the solution of the whole continuation on `default` in far fewer `default` iterations
+    (measured at kappa = 1e-15: 17 against 76, QoIs equal to 5 digits)."""
+    from dataclasses import replace
+
+    from porosurrogate.fom.bearing import BearingOptions
+
+    mat, g = preset("bearing", kappa=1e-15), BearingGeometry(width=3.5e-3)
+    nested = solve_bearing(mat, g, "default")
+    plain = solve_bearing(mat, g, "default", options=replace(BearingOptions(), start_level=None))
+    start = nested.stats["start_level"]
+    assert start["level"] == "coarse" and "start_level" not in plain.stats
+    assert nested.stats["newton_iterations"] - start["newton_iterations"] < 0.5 * plain.stats["newton_iterations"]
+    for k in ("fluid_load_bs", "solid_load_bs", "fluid_load_ls", "solid_load_ls", "total_load"):
+        assert nested.qoi[k] == pytest.approx(plain.qoi[k], rel=1e-4), k
+    assert nested.qoi["force_balance_residual"] < 0.01

@@ -39,7 +39,9 @@ step starts from the last converged state: Newton with backtracking line search
 ``max_decades`` decades per iteration; the exponential law stiffens tenfold every
 1/beta2 ~ 33 nm); a failed step is halved.  ``initial`` (a neighbouring solution)
 skips the wall-in and goes to the target kappa directly, falling back to a log kappa chain from the neighbour's
-kappa (or to the full start-up) if that fails.
+kappa (or to the full start-up) if that fails.  A cold solve on a finer level runs this
+continuation on ``options.start_level`` (coarse) and starts the finer level from that
+solution, interpolated (nested iteration, ``transfer``).
 """
 
 from __future__ import annotations
@@ -52,7 +54,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..params import BearingGeometry, Contact, Material, ParameterError, _check, check_mesh_level
+from ..params import MESH_LEVELS, BearingGeometry, Contact, Material, ParameterError, _check, check_mesh_level
 from . import kernels
 from .bearing_mesh import bearing_mesh
 from .bearing_mesh import reference_mesh as _reference_mesh
@@ -104,6 +106,9 @@ class BearingOptions:
     min_kappa_step: float = 0.01  # a log10 kappa step that must be smaller to converge ends the solve [decades]
     min_wall_step: float = 1e-3  # likewise for the wall-in, fraction of delta
     reuse: float | None = None  # modified Newton (newton(reuse=...)); off: measured slower here
+    start_level: str | None = "coarse"  # a cold solve on a finer level starts from this level's solution,
+    # interpolated (nested iteration; measured at `default`, kappa = 1e-15: 17 Newton iterations from it
+    # against 76 for the whole continuation on `default`, the same QoIs); None: the continuation on the level
     contact: Contact = field(default_factory=Contact)
 
 
@@ -400,7 +405,10 @@ def solve_bearing(material: Material, geometry: BearingGeometry, mesh: str = "co
     """Solve the steady bearing at ``material.kappa`` (see module docstring).
 
     ``initial``: a neighbouring ``BearingSolution`` (same mesh level) or its
-    ``x``.  ``elastic``: p = 0 everywhere and no film (the purely elastic
+    ``x``.  Without it (a cold solve) on a level finer than ``options.start_level``, the
+    start level is solved first and its solution, interpolated (``transfer.prolongate``),
+    starts Newton at the target kappa; if either fails, the whole continuation runs on this
+    level.  ``elastic``: p = 0 everywhere and no film (the purely elastic
     contact reference of the drained limit).  ``model``: reuse an assembled
     ``BearingModel`` of the same material/geometry/level (sweeps).
     Raises ``ConvergenceError`` naming the continuation step and residual history.
@@ -412,7 +420,22 @@ def solve_bearing(material: Material, geometry: BearingGeometry, mesh: str = "co
         model = BearingModel(material, geometry, mesh, options, elastic)
     opt = model.options
     sol = model.linear_solver(solver)
-    if initial is None:
+    cold = initial is None
+    start = None
+    if opt.start_level is not None:
+        check_mesh_level(opt.start_level)
+    if cold and opt.start_level is not None and MESH_LEVELS.index(opt.start_level) < MESH_LEVELS.index(mesh):
+        from .transfer import prolongate
+
+        try:
+            start = solve_bearing(material, geometry, opt.start_level, solver=solver, progress=progress,
+                                  options=opt, elastic=elastic)
+        except ConvergenceError:
+            start = None  # the whole continuation on this level instead
+        if start is not None:
+            initial = BearingSolution(start.qoi, prolongate(start.x, start.model, model), {}, start.stats, {},
+                                      None, material.kappa)
+    if cold:
         # a cold start analyses its own first matrix: reusing the analysis (value-dependent scaling
         # and matching) of another model's matrix segfaulted in PARDISO's numeric factorisation
         # (slow test suite: a coarse kappa chain, then a campaign at other widths, one process)
@@ -461,7 +484,8 @@ def solve_bearing(material: Material, geometry: BearingGeometry, mesh: str = "co
             try:
                 model.set_kappa(material.kappa)
                 st = NewtonStats()
-                x = model.newton(x_init, sol, f"continuation step 1 (from the neighbour, {fmt_lk(target_lk)})", st)
+                origin = "the neighbour" if start is None else f"the {opt.start_level} solution"
+                x = model.newton(x_init, sol, f"continuation step 1 (from {origin}, {fmt_lk(target_lk)})", st)
                 stats.add(st)
                 counter[0] += 1
             except ConvergenceError:
@@ -485,6 +509,11 @@ def solve_bearing(material: Material, geometry: BearingGeometry, mesh: str = "co
         "continuation_steps": counter[0], "wall_time": wall, "assembly_seconds": stats.assembly_seconds,
         "solve_seconds": stats.solve_seconds, "solver": sol.name,
     }
+    if start is not None:  # totals include the start level's solve; its own figures are kept beside
+        for k in ("newton_iterations", "factorizations", "continuation_steps", "assembly_seconds", "solve_seconds"):
+            stats_d[k] += start.stats[k]
+        stats_d["start_level"] = {"level": opt.start_level, **{k: start.stats[k] for k in (
+            "newton_iterations", "factorizations", "continuation_steps", "wall_time")}}
     params = {**material.to_dict(), **{k: v for k, v in geometry.to_dict().items()}, "elastic": model.elastic}
     return BearingSolution(qoi, x, {"level": mesh, "dofs": int(model.n_dofs)}, stats_d, params, model,
                            material.kappa)
