@@ -2,16 +2,20 @@
 
 For every level (each in its own subprocess, so peak memory is per level):
   * a solve from the start of the continuation (kappa = 1e-13 out of contact, wall-in,
-    log kappa down) to the target kappa (default 1e-15, w = 3.5 mm, Omega = 1 rad/s);
+    log kappa down) to the target kappa (default 1e-15, w = 3.5 mm, Omega = 1 rad/s); on
+    levels finer than coarse this is the nested solve (the continuation on coarse, then
+    Newton on the level from the interpolated coarse solution), and with ``--plain`` also the
+    whole continuation on the level itself (start_level = None, the baseline, same process);
   * one continuation step from that solution to a neighbour (kappa * 10^-0.1), the cost a
     campaign pays per sample.
-Printed: DOFs, Newton iterations, factorisations, assembly s, linear-solve s, total s,
-seconds per Newton iteration and the assembly share of it, peak RSS; then the load QoIs per
-level and, with three or more levels, a Richardson extrapolation of each load QoI in
-h = DOFs^(-1/3) (observed order from the three finest levels) and the relative distance of
-each level to the extrapolated value.
+Printed: DOFs, Newton iterations (of which on the coarse start level), factorisations,
+assembly s, linear-solve s, total s, seconds per Newton iteration of the level itself and
+the assembly share of it, peak RSS; then the load QoIs per level and, with three or more
+levels, a Richardson extrapolation of each load QoI in h = DOFs^(-1/3) (observed order from
+the three finest levels) and the relative distance of each level to the extrapolated value.
 
-    python bench/bearing.py [--levels coarse default fine] [--kappa 1e-15] [--width 3.5e-3] [--json out.json]
+    python bench/bearing.py [--levels coarse default fine] [--kappa 1e-15] [--width 3.5e-3] [--plain]
+                            [--json out.json]
 """
 
 from __future__ import annotations
@@ -27,11 +31,19 @@ import time
 LOADS = ("fluid_load_bs", "solid_load_bs", "fluid_load_ls", "solid_load_ls", "total_load", "peak_pressure")
 
 
-def run_level(level: str, kappa: float, width: float) -> dict:
-    from porosurrogate.fom.bearing import solve_bearing
+def run_level(level: str, kappa: float, width: float, plain: bool) -> dict:
+    from dataclasses import replace
+
+    from porosurrogate.fom.bearing import BearingOptions, solve_bearing
     from porosurrogate.params import BearingGeometry, preset
 
     g = BearingGeometry(width=width)
+    out = {"level": level}
+    if plain and level != "coarse":
+        t0 = time.perf_counter()
+        s = solve_bearing(preset("bearing", kappa=kappa), g, level, options=replace(BearingOptions(), start_level=None))
+        out["plain"] = dict(s.stats, wall_time=time.perf_counter() - t0)
+        out["plain_qoi"] = s.qoi
     t0 = time.perf_counter()
     s = solve_bearing(preset("bearing", kappa=kappa), g, level)
     t_full = time.perf_counter() - t0
@@ -39,8 +51,21 @@ def run_level(level: str, kappa: float, width: float) -> dict:
     n = solve_bearing(preset("bearing", kappa=kappa * 10 ** -0.1), g, level, initial=s)
     t_nb = time.perf_counter() - t0
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6  # kB -> GB on Linux
-    return {"level": level, "dofs": s.mesh_info["dofs"], "full": dict(s.stats, wall_time=t_full),
-            "neighbour": dict(n.stats, wall_time=t_nb), "peak_rss_gb": peak, "qoi": s.qoi}
+    return dict(out, dofs=s.mesh_info["dofs"], full=dict(s.stats, wall_time=t_full),
+                neighbour=dict(n.stats, wall_time=t_nb), peak_rss_gb=peak, qoi=s.qoi)
+
+
+def _row(level, dofs, kind, f, nb, peak):
+    """One table row: totals, and per Newton iteration of the level itself (without its start level)."""
+    st = f.get("start_level", {})
+    it = f["newton_iterations"] - st.get("newton_iterations", 0)
+    asm = f["assembly_seconds"] - st.get("assembly_seconds", 0.0)
+    per = (asm + f["solve_seconds"] - st.get("solve_seconds", 0.0)) / max(it, 1)
+    iters = f"{st['newton_iterations']}+{it}" if st else f"{it}"
+    tail = f"{nb['newton_iterations']:5d} {nb['wall_time']:7.1f}" if nb else f"{'':5s} {'':7s}"
+    return (f"{level:8s} {dofs:7d} | {kind:6s} {iters:>7s} {f['factorizations']:5d} {f['continuation_steps']:5d} "
+            f"{f['assembly_seconds']:7.1f} {f['solve_seconds']:7.1f} {f['wall_time']:8.1f} {per:6.2f} "
+            f"{asm / max(it, 1) / max(per, 1e-12):6.2f} | {'':9s} {tail} | {peak:7.2f}")
 
 
 def richardson(h, q):
@@ -69,33 +94,39 @@ def main(argv=None):
     ap.add_argument("--levels", nargs="+", default=["coarse", "default"])
     ap.add_argument("--kappa", type=float, default=1e-15)
     ap.add_argument("--width", type=float, default=3.5e-3)
+    ap.add_argument("--plain", action="store_true",
+                    help="also time the whole continuation on each level finer than coarse (the baseline)")
     ap.add_argument("--json", help="also write the raw results as JSON")
     ap.add_argument("--_child", help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     if a._child:
-        print(json.dumps(run_level(a._child, a.kappa, a.width)))
+        print(json.dumps(run_level(a._child, a.kappa, a.width, a.plain)))
         return 0
     rows = []
     for lev in a.levels:
         out = subprocess.run([sys.executable, __file__, "--_child", lev, "--kappa", str(a.kappa), "--width",
-                              str(a.width)], capture_output=True, text=True, env=dict(os.environ))
+                              str(a.width)] + (["--plain"] if a.plain else []), capture_output=True, text=True,
+                             env=dict(os.environ))
         if out.returncode != 0:
             print(f"{lev}: failed\n{out.stderr[-2000:]}")
             continue
         rows.append(json.loads(out.stdout.strip().splitlines()[-1]))
     print(f"bearing benchmark: kappa = {a.kappa:g} m^2, w = {a.width * 1e3:g} mm, Omega = 1 rad/s")
-    hdr = (f"{'level':8s} {'DOFs':>7s} | {'solve':6s} {'iters':>5s} {'facts':>5s} {'steps':>5s} {'asm s':>7s} "
+    hdr = (f"{'level':8s} {'DOFs':>7s} | {'solve':6s} {'iters':>7s} {'facts':>5s} {'steps':>5s} {'asm s':>7s} "
            f"{'lin s':>7s} {'total s':>8s} {'s/iter':>6s} {'asm/it':>6s} | {'neighbour':9s} {'iters':>5s} "
            f"{'total s':>7s} | {'peak GB':>7s}")
     print(hdr)
     for r in rows:
-        f, nb = r["full"], r["neighbour"]
-        it = max(f["newton_iterations"], 1)
-        per = (f["assembly_seconds"] + f["solve_seconds"]) / it
-        print(f"{r['level']:8s} {r['dofs']:7d} | {'start':6s} {f['newton_iterations']:5d} {f['factorizations']:5d} "
-              f"{f['continuation_steps']:5d} {f['assembly_seconds']:7.1f} {f['solve_seconds']:7.1f} "
-              f"{f['wall_time']:8.1f} {per:6.2f} {f['assembly_seconds'] / it / max(per, 1e-12):6.2f} | "
-              f"{'':9s} {nb['newton_iterations']:5d} {nb['wall_time']:7.1f} | {r['peak_rss_gb']:7.2f}")
+        if "plain" in r:
+            print(_row(r["level"], r["dofs"], "plain", r["plain"], None, r["peak_rss_gb"]))
+        kind = "nested" if "start_level" in r["full"] else "start"
+        print(_row(r["level"], r["dofs"], kind, r["full"], r["neighbour"], r["peak_rss_gb"]))
+    print("(iters a+b: a on the coarse start level, b on the level; s/iter and asm/it: the level's own iterations)")
+    for r in rows:
+        if "plain" in r:
+            d = max(abs(r["qoi"][k] - r["plain_qoi"][k]) / abs(r["plain_qoi"][k]) for k in LOADS)
+            print(f"{r['level']}: nested / plain wall time {r['full']['wall_time'] / r['plain']['wall_time']:.2f}, "
+                  f"largest relative QoI difference {d:.1e}")
     print()
     print(f"{'QoI':24s} " + " ".join(f"{r['level']:>12s}" for r in rows))
     for k in LOADS + ("force_balance_residual",):

@@ -513,7 +513,8 @@ def solve_bearing(material: Material, geometry: BearingGeometry, mesh: str = "co
         for k in ("newton_iterations", "factorizations", "continuation_steps", "assembly_seconds", "solve_seconds"):
             stats_d[k] += start.stats[k]
         stats_d["start_level"] = {"level": opt.start_level, **{k: start.stats[k] for k in (
-            "newton_iterations", "factorizations", "continuation_steps", "wall_time")}}
+            "newton_iterations", "factorizations", "continuation_steps", "wall_time", "assembly_seconds",
+            "solve_seconds")}}
     params = {**material.to_dict(), **{k: v for k, v in geometry.to_dict().items()}, "elastic": model.elastic}
     return BearingSolution(qoi, x, {"level": mesh, "dofs": int(model.n_dofs)}, stats_d, params, model,
                            material.kappa)
