@@ -349,10 +349,10 @@ def _continue(model: BearingModel, x, path_from, path_to, set_param, solver, sta
     in a row); a step that converged in few iterations lets the next one grow by
     1.5 (up to max_step).  A step that fails although it is below min_step means the
     continuation is creeping toward a limit point (turning point) of the steady branch,
-    where no step converges (measured on coarse near kappa = 3.8e-16: successes at ever
+    where no step converges (measured near kappa = 3.8e-16 on the old coarse mesh with a thin
+    backing cell, and below 1e-16 at widths over 7 mm on the current one: successes at ever
     smaller steps, never six failures in a row).  Newton then tries one jump from the last
-    converged state straight to path_to (on coarse, 1e-15 -> 1e-16 converges in 19
-    iterations onto the low-kappa branch); if that fails too, the solve ends."""
+    converged state straight to path_to; if that fails too, the solve ends."""
     opt = model.options
     s = path_from
     sign = 1.0 if path_to >= path_from else -1.0
