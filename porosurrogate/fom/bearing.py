@@ -107,8 +107,9 @@ class BearingOptions:
     min_wall_step: float = 1e-3  # likewise for the wall-in, fraction of delta
     reuse: float | None = None  # modified Newton (newton(reuse=...)); off: measured slower here
     start_level: str | None = "coarse"  # a cold solve on a finer level starts from this level's solution,
-    # interpolated (nested iteration; measured at `default`, kappa = 1e-15: 17 Newton iterations from it
-    # against 76 for the whole continuation on `default`, the same QoIs); None: the continuation on the level
+    # interpolated (nested iteration; measured at `default`, kappa = 1e-15: 17-18 Newton iterations from it
+    # against 76 for the whole continuation on `default`, 112 s against 243 s, the same QoIs); None: the
+    # continuation on the level
     contact: Contact = field(default_factory=Contact)
 
 
