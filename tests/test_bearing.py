@@ -191,13 +191,14 @@ def width_ratios():
 
 @pytest.mark.slow
 def test_width_trend_backing_surface(width_ratios):
-    """Fig. 7d: the BS fluid/solid ratio rises with width (measured on coarse: 1.73, 3.76, 5.16)."""
+    """Fig. 7d: the BS fluid/solid ratio rises with width (measured on coarse: 1.83, 2.90, 4.82)."""
     assert np.all(np.diff(width_ratios[:, 0]) > 0), width_ratios
 
 
 @pytest.mark.slow
 @pytest.mark.xfail(strict=False, reason=(
-    "measured on coarse: the LS fluid/solid ratio is 4.64, 5.15, 4.77 for 1.75, 3.5, 7 mm -- not monotone"))
+    "measured on coarse: the LS fluid/solid ratio is 4.82, 5.51, 5.14 for 1.75, 3.5, 7 mm -- not monotone "
+    "(on default it rises: 6.99, 8.49, 8.89)"))
 def test_width_trend_lubricating_surface(width_ratios):
     assert np.all(np.diff(width_ratios[:, 1]) > 0), width_ratios
 
