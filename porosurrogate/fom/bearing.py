@@ -121,6 +121,8 @@ class BearingModel:
         check_mesh_level(mesh)
         self.material, self.geometry, self.level = material, geometry, mesh
         self.options = opt = options or BearingOptions()
+        if opt.start_level is not None:
+            check_mesh_level(opt.start_level)
         self.elastic = bool(elastic)
         self.scales = sc = Scales(length=LENGTH, stress=material.shear_modulus, time=1.0 / geometry.speed)
         self.mesh = m = bearing_mesh(mesh, geometry, LENGTH)
@@ -423,19 +425,15 @@ def solve_bearing(material: Material, geometry: BearingGeometry, mesh: str = "co
     sol = model.linear_solver(solver)
     cold = initial is None
     start = None
-    if opt.start_level is not None:
-        check_mesh_level(opt.start_level)
     if cold and opt.start_level is not None and MESH_LEVELS.index(opt.start_level) < MESH_LEVELS.index(mesh):
         from .transfer import prolongate
 
         try:
             start = solve_bearing(material, geometry, opt.start_level, solver=solver, progress=progress,
                                   options=opt, elastic=elastic)
+            initial = prolongate(start.x, start.model, model)  # if Newton fails from it: the full start-up
         except ConvergenceError:
-            start = None  # the whole continuation on this level instead
-        if start is not None:
-            initial = BearingSolution(start.qoi, prolongate(start.x, start.model, model), {}, start.stats, {},
-                                      None, material.kappa)
+            pass  # the whole continuation on this level instead
     if cold:
         # a cold start analyses its own first matrix: reusing the analysis (value-dependent scaling
         # and matching) of another model's matrix segfaulted in PARDISO's numeric factorisation

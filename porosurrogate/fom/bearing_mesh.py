@@ -128,10 +128,7 @@ def _radial_points(lv: Level) -> np.ndarray:
     thin cell (0.06 x the next) and ranged over 0.11-0.22 N of fluid load as that cell's size
     varied, while this grading converges: 0.118/0.034, 0.111/0.038, 0.109/0.039, 0.108/0.039 N
     for backing cells of 0.1, 0.05, 0.025 and 0.0125 of the thickness (docs/theory.md)."""
-    n = lv.n_r - 1
-    q = lv.r_ratio ** (1.0 / (n - 1)) if n > 1 else 1.0
-    h = q ** np.arange(n)[::-1]
-    h = h / h.sum()
+    h = np.diff(graded_points(lv.n_r - 1, lv.r_ratio))
     largest = h[0]
     m = max(1, int(round(np.log1p(largest * (BACKING_GROWTH - 1.0) / lv.backing_cell) / np.log(BACKING_GROWTH))))
     inner = BACKING_GROWTH ** np.arange(m)
@@ -165,6 +162,11 @@ def map_points(param: np.ndarray, half_width: float) -> np.ndarray:
     """(3, N) parametric (theta, r, zeta) -> physical (X, Y, Z) with Z = half_width * zeta."""
     th, r, z = param
     return np.array([r * np.sin(th), r * np.cos(th), half_width * z])
+
+
+def parametric_coordinates(X: np.ndarray, half_width: float) -> np.ndarray:
+    """Inverse of ``map_points``: (3, N) physical (X, Y, Z) -> (theta, r, zeta)."""
+    return np.array([np.arctan2(X[0], X[1]), np.hypot(X[0], X[1]), X[2] / half_width])
 
 
 def bearing_mesh(level: str, geometry: BearingGeometry, length: float = 1e-3) -> MeshTet:

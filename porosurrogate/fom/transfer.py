@@ -17,20 +17,16 @@ import dataclasses
 import numpy as np
 from skfem import CellBasis, ElementTetP1, ElementTetP2
 
-from .bearing_mesh import parametric_points
-
-
-def _to_parametric(X: np.ndarray, half_width: float) -> np.ndarray:
-    """(3, N) physical (X, Y, Z) [mm] -> (theta [rad], r [mm], zeta)."""
-    return np.array([np.arctan2(X[0], X[1]), np.hypot(X[0], X[1]), X[2] / half_width])
+from .bearing_mesh import parametric_coordinates, parametric_points
 
 
 def _finder(model):
-    """element_finder(x, y, z) [mm] for the model's mesh: the tetrahedron containing the point
+    """element_finder(x, y, z) (model length units) for the model's mesh: the tetrahedron containing the point
     in parametric coordinates (a tensor grid of hexahedra, six tetrahedra each)."""
-    p = parametric_points(model.level, model.geometry, 1e-3)
+    length = model.scales.length
+    p = parametric_points(model.level, model.geometry, length)
     t = model.mesh.t
-    half_width = 0.5 * model.geometry.width / 1e-3
+    half_width = 0.5 * model.geometry.width / length
     axes = [np.unique(p[i]) for i in range(3)]
     n = [a.size - 1 for a in axes]
 
@@ -45,7 +41,7 @@ def _finder(model):
     lo, hi = p.min(axis=1)[:, None], p.max(axis=1)[:, None]
 
     def find(x, y, z):
-        q = np.clip(_to_parametric(np.array([x, y, z], float), half_width), lo, hi)
+        q = np.clip(parametric_coordinates(np.array([x, y, z], float), half_width), lo, hi)
         cand = per_hex[hexes(q)]  # (N, 6)
         lam = np.einsum("ncij,jnc->nci", inv[cand], q[:, :, None] - v0[:, cand])
         worst = np.minimum(1.0 - lam.sum(-1), lam.min(-1))
