@@ -7,7 +7,9 @@ For every level (each in its own subprocess, so peak memory is per level):
     Newton on the level from the interpolated coarse solution), and with ``--plain`` also the
     whole continuation on the level itself (start_level = None, the baseline, same process);
   * one continuation step from that solution to a neighbour (kappa * 10^-0.1), the cost a
-    campaign pays per sample.
+    campaign pays per sample: the median of ``--repeat`` runs, and the same with double-precision
+    factorisations (``BearingOptions.precision = "double"``, the baseline of the default mixed
+    precision, same process).
 Printed: DOFs, Newton iterations (of which on the coarse start level), factorisations,
 assembly s, linear-solve s, total s, seconds per Newton iteration of the level itself and
 the assembly share of it, peak RSS; then the load QoIs per level and, with three or more
@@ -15,7 +17,7 @@ levels, a Richardson extrapolation of each load QoI in h = DOFs^(-1/3) (observed
 the three finest levels) and the relative distance of each level to the extrapolated value.
 
     python bench/bearing.py [--levels coarse default fine] [--kappa 1e-15] [--width 3.5e-3] [--plain]
-                            [--json out.json]
+                            [--repeat 3] [--json out.json]
 """
 
 from __future__ import annotations
@@ -31,7 +33,7 @@ import time
 LOADS = ("fluid_load_bs", "solid_load_bs", "fluid_load_ls", "solid_load_ls", "total_load", "peak_pressure")
 
 
-def run_level(level: str, kappa: float, width: float, plain: bool) -> dict:
+def run_level(level: str, kappa: float, width: float, plain: bool, repeat: int) -> dict:
     from dataclasses import replace
 
     from porosurrogate.fom.bearing import BearingOptions, solve_bearing
@@ -47,12 +49,19 @@ def run_level(level: str, kappa: float, width: float, plain: bool) -> dict:
     t0 = time.perf_counter()
     s = solve_bearing(preset("bearing", kappa=kappa), g, level)
     t_full = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    n = solve_bearing(preset("bearing", kappa=kappa * 10 ** -0.1), g, level, initial=s)
-    t_nb = time.perf_counter() - t0
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6  # kB -> GB on Linux
+    nb = {}
+    for precision in ("mixed", "double"):
+        opts = replace(BearingOptions(), precision=precision)
+        runs = []
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            n = solve_bearing(preset("bearing", kappa=kappa * 10 ** -0.1), g, level, initial=s, options=opts)
+            runs.append(dict(n.stats, wall_time=time.perf_counter() - t0))
+        nb[precision] = sorted(runs, key=lambda r: r["wall_time"])[len(runs) // 2]  # the median run
+        nb[precision]["wall_times"] = [r["wall_time"] for r in runs]
     return dict(out, dofs=s.mesh_info["dofs"], full=dict(s.stats, wall_time=t_full),
-                neighbour=dict(n.stats, wall_time=t_nb), peak_rss_gb=peak, qoi=s.qoi)
+                neighbour=nb["mixed"], neighbour_double=nb["double"], peak_rss_gb=peak, qoi=s.qoi)
 
 
 def _row(level, dofs, kind, f, nb, peak):
@@ -96,16 +105,18 @@ def main(argv=None):
     ap.add_argument("--width", type=float, default=3.5e-3)
     ap.add_argument("--plain", action="store_true",
                     help="also time the whole continuation on each level finer than coarse (the baseline)")
+    ap.add_argument("--repeat", type=int, default=3, help="neighbour-step runs per precision (median printed)")
     ap.add_argument("--json", help="also write the raw results as JSON")
     ap.add_argument("--_child", help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     if a._child:
-        print(json.dumps(run_level(a._child, a.kappa, a.width, a.plain)))
+        print(json.dumps(run_level(a._child, a.kappa, a.width, a.plain, a.repeat)))
         return 0
     rows = []
     for lev in a.levels:
         out = subprocess.run([sys.executable, __file__, "--_child", lev, "--kappa", str(a.kappa), "--width",
-                              str(a.width)] + (["--plain"] if a.plain else []), capture_output=True, text=True,
+                              str(a.width), "--repeat", str(a.repeat)] + (["--plain"] if a.plain else []),
+                             capture_output=True, text=True,
                              env=dict(os.environ))
         if out.returncode != 0:
             print(f"{lev}: failed\n{out.stderr[-2000:]}")
@@ -121,7 +132,13 @@ def main(argv=None):
             print(_row(r["level"], r["dofs"], "plain", r["plain"], None, r["peak_rss_gb"]))
         kind = "nested" if "start_level" in r["full"] else "start"
         print(_row(r["level"], r["dofs"], kind, r["full"], r["neighbour"], r["peak_rss_gb"]))
-    print("(iters a+b: a on the coarse start level, b on the level; s/iter and asm/it: the level's own iterations)")
+    print("(iters a+b: a on the coarse start level, b on the level; s/iter and asm/it: the level's own iterations;"
+          f" neighbour: median of {a.repeat})")
+    for r in rows:
+        m, d = r["neighbour"], r["neighbour_double"]
+        print(f"{r['level']}: neighbour step, mixed precision {m['wall_time']:.1f} s ({m['newton_iterations']} it, "
+              f"linear {m['solve_seconds']:.1f} s) / double precision {d['wall_time']:.1f} s ({d['newton_iterations']} "
+              f"it, linear {d['solve_seconds']:.1f} s) = {m['wall_time'] / d['wall_time']:.2f}")
     for r in rows:
         if "plain" in r:
             d = max(abs(r["qoi"][k] - r["plain_qoi"][k]) / abs(r["plain_qoi"][k]) for k in LOADS)

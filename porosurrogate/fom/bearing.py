@@ -60,7 +60,7 @@ from .bearing_mesh import bearing_mesh
 from .bearing_mesh import reference_mesh as _reference_mesh
 from .contact import ContactTerm, PenaltyLaw
 from .film import FilmTerm, SurfaceQuadrature
-from .linsolve import make_solver
+from .linsolve import PRECISIONS, make_solver
 from .newton import ConvergenceError, NewtonStats, newton
 from .problem import BiotCellTerm, Problem
 from .scaling import Scales
@@ -92,7 +92,8 @@ class BearingOptions:
     max_decades: float | None = None  # limit of the penalty-pressure change per Newton iteration
     # [decades]; None = off: the cap already bounds the overshoot and every limit tried (2, 4, 8)
     # cost iterations (docs/theory.md (section "Bearing"))
-    rtol: float = 1e-8  # relative to r_ref
+    rtol: float = 1e-7  # relative to r_ref (measured at `default`: the load QoIs are within 20 ||r|| of their fully
+    # converged values, i.e. 2e-6 here; 1e-8 cost a tenth Newton iteration in a neighbour step for 3e-7)
     rtol_path: float = 1e-3  # the same for the continuation steps before the last one (their states are only
     # starting points: measured on coarse at kappa = 1e-15, 61 instead of 70 Newton iterations from the start and
     # the QoIs unchanged to 6 digits; 1e-2 cost more in the last step)
@@ -106,6 +107,9 @@ class BearingOptions:
     min_kappa_step: float = 0.01  # a log10 kappa step that must be smaller to converge ends the solve [decades]
     min_wall_step: float = 1e-3  # likewise for the wall-in, fraction of delta
     reuse: float | None = None  # modified Newton (newton(reuse=...)); off: measured slower here
+    precision: str = "mixed"  # of the PARDISO factorisations: "mixed" = single-precision factors, every solve
+    # refined to double-precision accuracy (linsolve.PardisoSolver; measured at `default`: 1.5 s against 2.5 s per
+    # factorisation, the same Newton histories); "double"
     start_level: str | None = "coarse"  # a cold solve on a finer level starts from this level's solution,
     # interpolated (nested iteration; measured at `default`, kappa = 1e-15: 17-18 Newton iterations from it
     # against 76 for the whole continuation on `default`, 112 s against 243 s, the same QoIs); None: the
@@ -123,6 +127,8 @@ class BearingModel:
         self.options = opt = options or BearingOptions()
         if opt.start_level is not None:
             check_mesh_level(opt.start_level)
+        if opt.precision not in PRECISIONS:
+            raise ParameterError(f"precision = {opt.precision!r} is unknown: allowed {', '.join(PRECISIONS)}")
         self.elastic = bool(elastic)
         self.scales = sc = Scales(length=LENGTH, stress=material.shear_modulus, time=1.0 / geometry.speed)
         self.mesh = m = bearing_mesh(mesh, geometry, LENGTH)
@@ -232,11 +238,11 @@ class BearingModel:
         cache = getattr(_SOLVERS, "by_key", None)
         if cache is None:
             cache = _SOLVERS.by_key = {}
-        key = (self.pattern_key, name)
+        key = (self.pattern_key, name, self.options.precision)
         if key not in cache:
             for stale in [k for k in cache if k[0] != self.pattern_key and k[0] not in _PATTERNS]:
                 del cache[stale]  # its pattern was evicted: free the factorisation
-            cache[key] = RefinedSolver(make_solver(name))
+            cache[key] = RefinedSolver(make_solver(name, self.options.precision))
         return cache[key]
 
     # ---- Newton ---------------------------------------------------------------
@@ -506,7 +512,7 @@ def solve_bearing(material: Material, geometry: BearingGeometry, mesh: str = "co
     stats_d = {
         "newton_iterations": stats.iterations, "factorizations": stats.factorizations,
         "continuation_steps": counter[0], "wall_time": wall, "assembly_seconds": stats.assembly_seconds,
-        "solve_seconds": stats.solve_seconds, "solver": sol.name,
+        "solve_seconds": stats.solve_seconds, "solver": sol.name, "precision": opt.precision,
     }
     if start is not None:  # totals include the start level's solve; its own figures are kept beside
         for k in ("newton_iterations", "factorizations", "continuation_steps", "assembly_seconds", "solve_seconds"):

@@ -89,7 +89,6 @@ def newton(problem, x0: np.ndarray, solver, rtol: float = 1e-9, atol: float = 1e
     tol = max(rtol * ref, atol)
     stats.history.append(norm)
     chord = False  # next correction from the last factorisation (modified Newton)
-    first_trial_taken = True  # the last correction's first trial was accepted: assemble the tangent with the next one
     while norm > tol:
         if stats.iterations >= max_iter:
             raise ConvergenceError(
@@ -133,10 +132,9 @@ def newton(problem, x0: np.ndarray, solver, rtol: float = 1e-9, atol: float = 1e
         for k in range(max_halvings + 1):
             xt = x + step * dx
             t0 = time.perf_counter()
-            # the tangent is assembled with the first trial only, and only if the last correction's
-            # first trial was accepted (after a halved one the next is usually halved too); other trials are
-            # checked on the residual alone and the tangent assembled once one is accepted
-            rt, At = problem.evaluate(xt, want_matrix=(k == 0 and reuse is None and first_trial_taken))
+            # trials are checked on the residual alone; the tangent is assembled once one is accepted
+            # and Newton goes on (none at rejected trials or at the converged iterate)
+            rt, _ = problem.evaluate(xt, want_matrix=False)
             stats.assembly_seconds += time.perf_counter() - t0
             nt = float(np.linalg.norm(rt[free]))
             if np.isfinite(nt) and (nt < norm or nt <= tol or small_step):
@@ -151,12 +149,12 @@ def newton(problem, x0: np.ndarray, solver, rtol: float = 1e-9, atol: float = 1e
                 stats.history,
             )
         stats.iterations += 1
-        first_trial_taken = k == 0
         if not (nt < norm or nt <= tol or small_step):
             break  # stagnated at the round-off floor
+        At = None
         if reuse is not None and nt <= reuse * norm and not small_step:
             chord = True  # good progress: try the same factorisation next
-        elif At is None and not small_step and nt > tol:
+        elif not small_step and nt > tol:
             t0 = time.perf_counter()
             rt, At = problem.evaluate(xt)
             stats.assembly_seconds += time.perf_counter() - t0

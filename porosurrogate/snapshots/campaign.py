@@ -103,7 +103,7 @@ def single_thread_environment():
 
 def _limit_threads():
     """Inside a worker: one thread for the BLAS/OpenMP libraries already loaded, and the
-    environment for those loaded later (MKL through pypardiso)."""
+    environment for those loaded later (MKL, for PARDISO)."""
     os.environ.update({k: "1" for k in THREAD_VARS})
     try:
         from threadpoolctl import threadpool_limits
@@ -128,8 +128,10 @@ def _threadpool_limit():
         yield
         return
     try:  # load MKL (PARDISO) now, so that the limit below reaches it
-        import pypardiso  # noqa: F401
-    except Exception:
+        from ..fom.mkl_pardiso import load_library
+
+        load_library()
+    except OSError:
         pass
     numba_threads = None
     try:
