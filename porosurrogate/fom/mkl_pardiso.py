@@ -10,13 +10,17 @@ overwrites every entry with its defaults, so other settings are ignored):
     iparm[1]  = 2   METIS nested-dissection ordering
     iparm[7]  = 0   up to two refinement steps, only after perturbed pivots
     iparm[9]  = 13  pivot perturbation 1e-13
-    iparm[10] = 1   scaling and iparm[12] = 1 weighted matching (the saddle-point blocks)
+    iparm[10] = 0   no scaling and iparm[12] = 0 no weighted matching (MKL's defaults for mtype 11
+                    are 1 and 1; measured on bearing matrices at `default`, kappa = 1e-15 / 1e-17,
+                    single precision: 1.30 s against 1.56 s, 118 M against 125 M factor entries, and
+                    a relative solve residual of 2e-5 / 4e-4 against 3e-4 / 3e-2: the pressure block
+                    has a nonzero diagonal, so the matching only adds fill and pivoting error)
     iparm[17] = -1  report the number of nonzeros in the factors (``factor_nnz``)
     iparm[27]       0 double / 1 single precision (fixed at the analysis)
 
 In single precision the matrix values and vectors are float32: the factorisation is about
 1.6x faster and takes half the memory (measured at the bearing's `default` level, 91 k
-equations: 1.5 s against 2.4 s), and a solve is accurate to ~1e-6..1e-2 relative, to be
+equations: 1.3 s against 2.1 s), and a solve is accurate to ~1e-6..1e-2 relative, to be
 refined in double precision by the caller (``linsolve.PardisoSolver``).
 """
 
@@ -79,7 +83,7 @@ class PardisoHandle:
         self.dtype = np.float32 if single else np.float64
         self._pt = np.zeros(64, np.int64)  # internal solver memory pointer (opaque)
         self.iparm = np.zeros(64, np.int32)
-        for k, v in {0: 1, 1: 2, 7: 0, 9: 13, 10: 1, 12: 1, 17: -1, 27: int(single), 34: 1}.items():
+        for k, v in {0: 1, 1: 2, 7: 0, 9: 13, 10: 0, 12: 0, 17: -1, 27: int(single), 34: 1}.items():
             self.iparm[k] = v
         self._A = None
         self._n = 0
