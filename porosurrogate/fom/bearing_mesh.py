@@ -63,13 +63,13 @@ class Level(NamedTuple):
 
 BACKING_GROWTH = 1.6  # ratio of neighbouring r cells away from the backing surface
 
-# default grows more slowly downstream, where the backing-surface load has its tail; against fine at
-# kappa = 1e-15 its solid BS / solid LS loads are 3.5 % / 5.2 % off, set by its zeta cells and its r cells
-# at the lubricating surface; 10 zeta and 7 r cells bring them to 1.2 % / 2.6 % at 2.3 x the cost per
-# Newton iteration (139 027 DOFs), docs/theory.md, section Bearing
+# default grows more slowly downstream, where the backing-surface load has its tail.  Its r cells shrink 30-fold
+# toward the lubricating surface (39 um there) and its zeta cells 20-fold toward the side wall: against fine at
+# kappa = 1e-15 every load is within 2.7 % (solid BS, the least converged; 3.5 % and 5.2 % for solid BS / solid
+# LS with ratios 12 and 40 at the same 100 773 DOFs), docs/theory.md, section Bearing
 LEVELS = {
     "coarse": Level(0.2, 0.8, 0.6, 0.6, 1.0, 8.0, 6, 12.0, 5, 20.0, 0.05),
-    "default": Level(0.1, 0.4, 0.25, 0.4, 1.0, 8.0, 6, 12.0, 8, 40.0, 0.05),
+    "default": Level(0.1, 0.4, 0.25, 0.4, 1.0, 8.0, 6, 30.0, 8, 20.0, 0.05),
     "fine": Level(0.07, 0.3, 0.3, 0.3, 0.7, 5.0, 9, 30.0, 11, 60.0, 0.04),
 }
 
