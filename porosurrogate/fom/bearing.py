@@ -93,7 +93,7 @@ class BearingOptions:
     # [decades]; None = off: the cap already bounds the overshoot and every limit tried (2, 4, 8)
     # cost iterations (docs/theory.md (section "Bearing"))
     rtol: float = 1e-7  # relative to r_ref (measured at `default`: the load QoIs are within 20 ||r|| of their fully
-    # converged values, i.e. 2e-6 here; 1e-8 cost a tenth Newton iteration in a neighbour step for 3e-7)
+    # converged values, i.e. 2e-6 here; 1e-8 cost one more Newton iteration in a neighbour step for 3e-7)
     rtol_path: float = 1e-3  # the same for the continuation steps before the last one (their states are only
     # starting points: measured on coarse at kappa = 1e-15, 61 instead of 70 Newton iterations from the start and
     # the QoIs unchanged to 6 digits; 1e-2 cost more in the last step)
@@ -108,11 +108,11 @@ class BearingOptions:
     min_wall_step: float = 1e-3  # likewise for the wall-in, fraction of delta
     reuse: float | None = None  # modified Newton (newton(reuse=...)); off: measured slower here
     precision: str = "mixed"  # of the PARDISO factorisations: "mixed" = single-precision factors, every solve
-    # refined to double-precision accuracy (linsolve.PardisoSolver; measured at `default`: 1.5 s against 2.5 s per
+    # refined to double-precision accuracy (linsolve.PardisoSolver; measured at `default`: 1.3 s against 2.2 s per
     # factorisation, the same Newton histories); "double"
     start_level: str | None = "coarse"  # a cold solve on a finer level starts from this level's solution,
-    # interpolated (nested iteration; measured at `default`, kappa = 1e-15: 17-18 Newton iterations from it
-    # against 76 for the whole continuation on `default`, 112 s against 243 s, the same QoIs); None: the
+    # interpolated (nested iteration; measured at `default`, kappa = 1e-15: 17 Newton iterations from it
+    # against 76 for the whole continuation on `default`, 75 s against 166 s, the same QoIs); None: the
     # continuation on the level
     contact: Contact = field(default_factory=Contact)
 

@@ -60,7 +60,7 @@ class PardisoSolver:
     ``precision="mixed"``: the factorisation in single precision (1.6x faster, half the memory),
     every solve refined in double precision, x <- x + A^-1 (b - A x) with the single-precision
     factors, until the relative residual ||b - A x|| / ||b|| is below ``MIXED_TARGET``
-    (three or four steps at the bearing's `default` level, 0.05 s each).  If a step does not
+    (two or three steps at the bearing's `default` level, 0.05 s each).  If a step does not
     reduce it ``MIXED_MIN_GAIN``-fold or ``MIXED_STEPS`` steps do not reach the target, that
     matrix is factorised in double precision (a second PARDISO instance, analysed once) and
     used until the next factorisation; ``promotions`` counts these.  A solve therefore
