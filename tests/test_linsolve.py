@@ -25,7 +25,7 @@ def test_mixed_precision_solves_to_double_accuracy():
     x_ref = ref.solve(b)
     s = make_solver("pardiso", "mixed")
     s.factorize(A)
-    single = s._handles["main"].solve(b)  # the single-precision factors alone
+    single = s._main.solve(b)  # the single-precision factors alone
     assert np.linalg.norm(A @ single - b) > 1e-9 * np.linalg.norm(b)
     x = s.solve(b)
     assert np.linalg.norm(A @ x - b) <= PardisoSolver.MIXED_TARGET * np.linalg.norm(b)

@@ -60,7 +60,7 @@ from .bearing_mesh import bearing_mesh
 from .bearing_mesh import reference_mesh as _reference_mesh
 from .contact import ContactTerm, PenaltyLaw
 from .film import FilmTerm, SurfaceQuadrature
-from .linsolve import PRECISIONS, make_solver
+from .linsolve import RefinedSolver, check_precision, make_solver
 from .newton import ConvergenceError, NewtonStats, newton
 from .problem import BiotCellTerm, Problem
 from .scaling import Scales
@@ -127,8 +127,7 @@ class BearingModel:
         self.options = opt = options or BearingOptions()
         if opt.start_level is not None:
             check_mesh_level(opt.start_level)
-        if opt.precision not in PRECISIONS:
-            raise ParameterError(f"precision = {opt.precision!r} is unknown: allowed {', '.join(PRECISIONS)}")
+        check_precision(opt.precision)
         self.elastic = bool(elastic)
         self.scales = sc = Scales(length=LENGTH, stress=material.shear_modulus, time=1.0 / geometry.speed)
         self.mesh = m = bearing_mesh(mesh, geometry, LENGTH)
@@ -232,7 +231,7 @@ class BearingModel:
         if self.film is not None:
             self.film.h0 = (self.ro - delta) - self._film_proj_y
 
-    def linear_solver(self, name: str = "auto") -> "RefinedSolver":
+    def linear_solver(self, name: str = "auto") -> RefinedSolver:
         """The direct solver ``name`` for this model's pattern (shared, per thread, by
         every model of the same pattern, so its symbolic analysis is reused)."""
         cache = getattr(_SOLVERS, "by_key", None)
@@ -272,44 +271,6 @@ class BearingModel:
                        stagnation=opt.stagnation,
                        label=label)
         stats.add(st)
-        return x
-
-
-class RefinedSolver:
-    """A direct solver with iterative refinement: x <- x + A^-1 (b - A x), up to ``steps`` times
-    while the relative linear residual is above ``target`` (1e-10: far below what Newton's
-    quadratic convergence to its tolerance needs) and each step at least halves it.  At
-    kappa <= 3e-16 the undrained saddle-point system loses digits in the perturbed-pivot
-    factorisation (PARDISO) and plain Newton stalls near 1e-4 (measured); two refinement
-    steps restore the descent direction.  (A target of 1e-13 cost 7 extra solves, 1 s, in a
-    `default` neighbour step at kappa = 1e-15 for no change in the Newton history.)"""
-
-    def __init__(self, solver, steps: int = 3, target: float = 1e-10):
-        self.solver, self.steps, self.target, self.name = solver, steps, target, solver.name
-        self._A = None
-
-    def factorize(self, A):
-        self._A = A
-        self.solver.factorize(A)
-
-    def forget_analysis(self):
-        """The next factorisation redoes the wrapped solver's symbolic analysis."""
-        self.solver.forget_analysis()
-
-    def solve(self, b):
-        x = self.solver.solve(b)
-        nb = np.linalg.norm(b)
-        r = b - self._A @ x
-        res = np.linalg.norm(r)
-        for _ in range(self.steps):
-            if not np.isfinite(res) or res <= self.target * nb:
-                break
-            x2 = x + self.solver.solve(r)
-            r2 = b - self._A @ x2
-            res2 = np.linalg.norm(r2)
-            if not res2 < 0.5 * res:
-                break
-            x, r, res = x2, r2, res2
         return x
 
 

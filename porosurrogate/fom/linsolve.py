@@ -22,6 +22,39 @@ SOLVERS = ("auto", "pardiso", "mumps", "superlu")
 PRECISIONS = ("double", "mixed")
 
 
+def check_precision(precision: str):
+    """Raise ParameterError unless ``precision`` is one of PRECISIONS."""
+    if precision not in PRECISIONS:
+        raise ParameterError(f"precision = {precision!r} is unknown: allowed {', '.join(PRECISIONS)}")
+
+
+def _sorted_csr(A):
+    """A as CSR with sorted indices, and a key of its sparsity pattern (reuse of the analysis)."""
+    A = A.tocsr()
+    if not A.has_sorted_indices:
+        A.sort_indices()
+    return A, (A.shape, A.nnz, hash(A.indptr.tobytes()), hash(A.indices.tobytes()))
+
+
+def refine(solve, A, b: np.ndarray, x: np.ndarray, target: float, steps: int, min_gain: float):
+    """Iterative refinement x <- x + solve(b - A x), at most ``steps`` times, while the relative
+    residual ||b - A x|| / ||b|| is above ``target`` and each step reduces it ``min_gain``-fold.
+    Returns (x, whether the target is reached)."""
+    nb = np.linalg.norm(b)
+    r = b - A @ x
+    res = np.linalg.norm(r)
+    for _ in range(steps):
+        if not np.isfinite(res) or res <= target * nb:
+            break
+        x2 = x + solve(r)
+        r2 = b - A @ x2
+        res2 = np.linalg.norm(r2)
+        if not res2 * min_gain < res:
+            break
+        x, r, res = x2, r2, res2
+    return x, bool(np.isfinite(res) and res <= target * nb)
+
+
 def available_solvers() -> list[str]:
     out = []
     try:
@@ -58,13 +91,13 @@ class PardisoSolver:
     """MKL PARDISO (``mkl_pardiso``), real nonsymmetric; the symbolic analysis once per pattern.
 
     ``precision="mixed"``: the factorisation in single precision (1.6x faster, half the memory),
-    every solve refined in double precision, x <- x + A^-1 (b - A x) with the single-precision
-    factors, until the relative residual ||b - A x|| / ||b|| is below ``MIXED_TARGET``
-    (two or three steps at the bearing's `default` level, 0.05 s each).  If a step does not
-    reduce it ``MIXED_MIN_GAIN``-fold or ``MIXED_STEPS`` steps do not reach the target, that
-    matrix is factorised in double precision (a second PARDISO instance, analysed once) and
-    used until the next factorisation; ``promotions`` counts these.  A solve therefore
-    returns double-precision accuracy whatever the precision of the factors."""
+    every solve refined in double precision (``refine`` with the single-precision factors) until
+    the relative residual ||b - A x|| / ||b|| is below ``MIXED_TARGET`` (two or three steps at the
+    bearing's `default` level, 0.05 s each).  If a step does not reduce it ``MIXED_MIN_GAIN``-fold
+    or ``MIXED_STEPS`` steps do not reach the target, that matrix is factorised in double
+    precision (a second PARDISO instance, analysed once) and used until the next factorisation;
+    ``promotions`` counts these.  A solve therefore returns double-precision accuracy whatever
+    the precision of the factors."""
 
     name = "pardiso"
     MIXED_TARGET = 1e-11
@@ -74,62 +107,42 @@ class PardisoSolver:
     def __init__(self, precision: str = "double"):
         from .mkl_pardiso import PardisoHandle
 
-        if precision not in PRECISIONS:
-            raise ParameterError(f"precision = {precision!r} is unknown: allowed {', '.join(PRECISIONS)}")
+        check_precision(precision)
         self.precision = precision
-        self._handles = {"main": PardisoHandle(single=precision == "mixed"), "double": None}
-        self._analysed = {"main": None, "double": None}  # pattern key each handle was analysed for
-        self._pattern = None
-        self._A = None
-        self._active = "main"
+        self._main = PardisoHandle(single=precision == "mixed")
+        self._double = None  # the fallback of mixed precision, made at the first promotion
+        self._active = self._main
+        self._A = self._pattern = None
         self.promotions = 0
 
-    def _factorize_with(self, which: str):
-        from .mkl_pardiso import PardisoHandle
-
-        if self._handles[which] is None:
-            self._handles[which] = PardisoHandle(single=False)
-        if self._analysed[which] != self._pattern:
-            self._handles[which].analyse(self._A)
-            self._analysed[which] = self._pattern
-        self._handles[which].factorize(self._A)
-        self._active = which
-
     def factorize(self, A: sp.csr_matrix):
-        A = A.tocsr()
-        if not A.has_sorted_indices:
-            A.sort_indices()
-        self._pattern = (A.shape, A.nnz, hash(A.indptr.tobytes()), hash(A.indices.tobytes()))
-        self._A = A
-        self._factorize_with("main")
+        self._A, self._pattern = _sorted_csr(A)
+        self._main.factorize(self._A, self._pattern)
+        self._active = self._main
 
     def forget_analysis(self):
         """Redo the symbolic analysis at the next factorisation (it also fixes the scaling and
         matching from that matrix's values)."""
-        self._analysed = {"main": None, "double": None}
+        for handle in (self._main, self._double):
+            if handle is not None:
+                handle.analysed = None
 
     def solve(self, b: np.ndarray) -> np.ndarray:
-        handle = self._handles[self._active]
-        x = handle.solve(b)
-        if not handle.single:
+        x = self._active.solve(b)
+        if not self._active.single:
             return x
-        nb = np.linalg.norm(b)
-        r = b - self._A @ x
-        res = np.linalg.norm(r)
-        for _ in range(self.MIXED_STEPS):
-            if res <= self.MIXED_TARGET * nb:
-                return x
-            x2 = x + handle.solve(r)
-            r2 = b - self._A @ x2
-            res2 = np.linalg.norm(r2)
-            if not res2 * self.MIXED_MIN_GAIN <= res:
-                break
-            x, r, res = x2, r2, res2
-        if res <= self.MIXED_TARGET * nb:
+        x, converged = refine(self._active.solve, self._A, b, x, self.MIXED_TARGET, self.MIXED_STEPS,
+                              self.MIXED_MIN_GAIN)
+        if converged:
             return x
+        from .mkl_pardiso import PardisoHandle
+
         self.promotions += 1
-        self._factorize_with("double")
-        return self._handles["double"].solve(b)
+        if self._double is None:
+            self._double = PardisoHandle(single=False)
+        self._double.factorize(self._A, self._pattern)
+        self._active = self._double
+        return self._double.solve(b)
 
 
 class MumpsSolver:
@@ -146,9 +159,7 @@ class MumpsSolver:
         self._pattern = None
 
     def factorize(self, A):
-        A = A.tocsr()
-        A.sort_indices()
-        key = (A.shape, A.nnz, hash(A.indptr.tobytes()), hash(A.indices.tobytes()))
+        A, key = _sorted_csr(A)
         self._ctx.factor(A.tocoo(), ordering=self._ordering, reuse_analysis=key == self._pattern)
         self._pattern = key
 
@@ -162,8 +173,7 @@ class MumpsSolver:
 
 def make_solver(name: str = "auto", precision: str = "double"):
     """Return a direct-solver object by name (see module docstring)."""
-    if precision not in PRECISIONS:
-        raise ParameterError(f"precision = {precision!r} is unknown: allowed {', '.join(PRECISIONS)}")
+    check_precision(precision)
     if name not in SOLVERS:
         raise ParameterError(f"solver = {name!r} is unknown: allowed {', '.join(SOLVERS)}")
     avail = available_solvers()
@@ -174,3 +184,28 @@ def make_solver(name: str = "auto", precision: str = "double"):
     if name == "pardiso":
         return PardisoSolver(precision)
     return {"mumps": MumpsSolver, "superlu": SuperLUSolver}[name]()
+
+
+class RefinedSolver:
+    """A direct solver with iterative refinement (``refine``): up to ``steps`` steps while the
+    relative linear residual is above ``target`` (1e-10: far below what Newton's quadratic
+    convergence to its tolerance needs) and each step at least halves it.  With pypardiso's
+    settings (session 5) the undrained saddle-point systems at kappa <= 3e-16 lost digits in the
+    perturbed-pivot factorisation and plain Newton stalled near 1e-4 (measured); two refinement
+    steps restored the descent direction.  (A target of 1e-13 cost 7 extra solves, 1 s, in a
+    `default` neighbour step at kappa = 1e-15 for no change in the Newton history.)"""
+
+    def __init__(self, solver, steps: int = 3, target: float = 1e-10):
+        self.solver, self.steps, self.target, self.name = solver, steps, target, solver.name
+        self._A = None
+
+    def factorize(self, A):
+        self._A = A
+        self.solver.factorize(A)
+
+    def forget_analysis(self):
+        """The next factorisation redoes the wrapped solver's symbolic analysis."""
+        self.solver.forget_analysis()
+
+    def solve(self, b):
+        return refine(self.solver.solve, self._A, b, self.solver.solve(b), self.target, self.steps, 2.0)[0]

@@ -1,9 +1,9 @@
 """A thin ctypes binding of MKL PARDISO for real nonsymmetric CSR matrices (mtype 11).
 
-One ``PardisoHandle`` holds one PARDISO instance: ``analyse(A)`` (phase 11: fill-reducing
-ordering, symbolic factorisation), ``factorize(A)`` (phase 22, numeric; the pattern must be
-the analysed one), ``solve(b)`` (phase 33) and ``release()`` (phase -1, also on garbage
-collection).  Indices are passed zero-based (iparm[34] = 1), straight from scipy's CSR
+One ``PardisoHandle`` holds one PARDISO instance: ``factorize(A, pattern)`` (phase 22,
+numeric, after phase 11 -- fill-reducing ordering, symbolic factorisation -- whenever
+``pattern``, the caller's key of A's sparsity pattern, differs from ``analysed``),
+``solve(b)`` (phase 33) and ``release()`` (phase -1, also on garbage collection).  Indices are passed zero-based (iparm[34] = 1), straight from scipy's CSR
 arrays.  The control parameters are set explicitly (iparm[0] = 1; with iparm[0] = 0 MKL
 overwrites every entry with its defaults, so other settings are ignored):
 
@@ -15,7 +15,6 @@ overwrites every entry with its defaults, so other settings are ignored):
                     single precision: 1.30 s against 1.56 s, 118 M against 125 M factor entries, and
                     a relative solve residual of 2e-5 / 4e-4 against 3e-4 / 3e-2: the pressure block
                     has a nonzero diagonal, so the matching only adds fill and pivoting error)
-    iparm[17] = -1  report the number of nonzeros in the factors (``factor_nnz``)
     iparm[27]       0 double / 1 single precision (fixed at the analysis)
 
 In single precision the matrix values and vectors are float32: the factorisation is about
@@ -83,13 +82,14 @@ class PardisoHandle:
         self.dtype = np.float32 if single else np.float64
         self._pt = np.zeros(64, np.int64)  # internal solver memory pointer (opaque)
         self.iparm = np.zeros(64, np.int32)
-        for k, v in {0: 1, 1: 2, 7: 0, 9: 13, 10: 0, 12: 0, 17: -1, 27: int(single), 34: 1}.items():
+        for k, v in {0: 1, 1: 2, 7: 0, 9: 13, 10: 0, 12: 0, 27: int(single), 34: 1}.items():
             self.iparm[k] = v
         self._A = None
-        self._n = 0
+        self.analysed = None  # the pattern key of the last analysis (None: analyse at the next factorisation)
         self._active = False
 
-    def _call(self, phase: int, A, b=None):
+    def _call(self, phase: int, b=None):
+        A = self._A
         n = A.shape[0]
         nrhs = 1 if b is None or b.ndim == 1 else b.shape[1]
         b = np.zeros((n, nrhs), self.dtype, order="F") if b is None else np.asfortranarray(b, self.dtype)
@@ -113,33 +113,29 @@ class PardisoHandle:
         self._A = A
         self._values = np.ascontiguousarray(A.data, self.dtype)
 
-    def analyse(self, A):
-        """Phase 11 on the CSR matrix A (sorted indices)."""
-        self.release()
+    def factorize(self, A, pattern):
+        """Numeric factorisation (phase 22) of the CSR matrix A (sorted indices), after the symbolic
+        analysis (phase 11) if ``pattern`` is not the one last analysed."""
+        if pattern != self.analysed:
+            self.release()
+            self._set_matrix(A)
+            self._call(11)
+            self._active = True
+            self.analysed = pattern
         self._set_matrix(A)
-        self._call(11, self._A)
-        self._active = True
-
-    def factorize(self, A):
-        """Phase 22: numeric factorisation of A (same pattern as the analysed matrix)."""
-        self._set_matrix(A)
-        self._call(22, self._A)
+        self._call(22)
 
     def solve(self, b: np.ndarray) -> np.ndarray:
         """Phase 33 with the last factorisation: A^-1 b (float64 out)."""
-        x = self._call(33, self._A, np.asarray(b).reshape(self._A.shape[0], -1))
+        x = self._call(33, np.asarray(b).reshape(self._A.shape[0], -1))
         return np.asarray(x, np.float64).reshape(np.shape(b))
-
-    @property
-    def factor_nnz(self) -> int:
-        """Nonzeros in the factors (after the analysis)."""
-        return int(self.iparm[17])
 
     def release(self):
         """Phase -1: free PARDISO's internal memory."""
         if self._active:
-            self._call(-1, self._A)
+            self._call(-1)
             self._active = False
+            self.analysed = None
 
     def __del__(self):
         try:
