@@ -106,7 +106,9 @@ class BearingOptions:
     max_halvings: int = 6  # of a continuation step
     min_kappa_step: float = 0.01  # a log10 kappa step that must be smaller to converge ends the solve [decades]
     min_wall_step: float = 1e-3  # likewise for the wall-in, fraction of delta
-    reuse: float | None = None  # modified Newton (newton(reuse=...)); off: measured slower here
+    reuse: float | None = 0.6  # modified Newton (newton.newton(reuse=...)): chord steps on the last factorisation
+    # while each lowers the residual to 0.6x or less (measured at `default`, 5 neighbour steps over kappa and width:
+    # 76 s against 94 s in all, 2-9 instead of 4-10 factorisations each; cold solves unchanged); None = off
     precision: str = "mixed"  # of the PARDISO factorisations: "mixed" = single-precision factors, every solve
     # refined to double-precision accuracy (linsolve.PardisoSolver; measured at `default`: 1.3 s against 2.2 s per
     # factorisation, the same Newton histories); "double"

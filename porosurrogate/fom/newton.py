@@ -54,9 +54,10 @@ def newton(problem, x0: np.ndarray, solver, rtol: float = 1e-9, atol: float = 1e
 
     ``reuse`` (modified Newton, off by default): after a step that reduced the
     residual norm by at least this factor, the next correction reuses the last
-    factorisation (no tangent assembly, no factorisation); such a chord step is
-    kept if it too reduces the norm by ``reuse``, otherwise the tangent is
-    assembled at the current iterate and a full Newton step taken.
+    factorisation (no tangent assembly, no factorisation: one back-substitution
+    and one residual).  A chord step is kept if it lowers the norm at all, and is
+    followed by another while each reduces the norm by ``reuse``; otherwise the
+    tangent is assembled at the current iterate and a full Newton step taken.
 
     Returns (x, NewtonStats).  Raises ConvergenceError naming ``label``.
     """
@@ -108,13 +109,15 @@ def newton(problem, x0: np.ndarray, solver, rtol: float = 1e-9, atol: float = 1e
             rt, _ = problem.evaluate(x + step * dx, want_matrix=False)
             stats.assembly_seconds += time.perf_counter() - t0
             nt = float(np.linalg.norm(rt[free]))
-            chord = False
-            if np.all(np.isfinite(dx_free)) and np.isfinite(nt) and nt <= reuse * norm:
+            if np.all(np.isfinite(dx_free)) and np.isfinite(nt) and nt < norm:
+                # a chord step that lowers the residual is kept; the next one only if it was a good one
                 stats.iterations += 1
+                chord = nt <= reuse * norm
                 x, r, norm = x + step * dx, rt, nt
                 stats.history.append(norm)
-                chord = True
-                continue
+                if chord or norm <= tol:
+                    continue
+            chord = False
             t0 = time.perf_counter()
             r, A = problem.evaluate(x)
             stats.assembly_seconds += time.perf_counter() - t0
