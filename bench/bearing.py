@@ -7,9 +7,10 @@ For every level (each in its own subprocess, so peak memory is per level):
     Newton on the level from the interpolated coarse solution), and with ``--plain`` also the
     whole continuation on the level itself (start_level = None, the baseline, same process);
   * one continuation step from that solution to a neighbour (kappa * 10^-0.1), the cost a
-    campaign pays per sample: the median of ``--repeat`` runs, and the same with double-precision
-    factorisations (``BearingOptions.precision = "double"``, the baseline of the default mixed
-    precision, same process).
+    campaign pays per sample: the median of ``--repeat`` runs, and the same with each default
+    option of the solver turned back in turn (the baselines, same process): double-precision
+    factorisations (``BearingOptions.precision = "double"``, against the default mixed
+    precision) and plain Newton (``reuse = None``, against modified Newton's chord steps).
 Printed: DOFs, Newton iterations (of which on the coarse start level), factorisations,
 assembly s, linear-solve s, total s, seconds per Newton iteration of the level itself and
 the assembly share of it, peak RSS; then the load QoIs per level and, with three or more
@@ -30,6 +31,8 @@ import subprocess
 import sys
 import time
 
+# the neighbour step with the default options, and with one option at a time set back (baselines)
+NEIGHBOUR_VARIANTS = {"default": {}, "double precision": {"precision": "double"}, "plain Newton": {"reuse": None}}
 LOADS = ("fluid_load_bs", "solid_load_bs", "fluid_load_ls", "solid_load_ls", "total_load", "peak_pressure")
 
 
@@ -51,17 +54,17 @@ def run_level(level: str, kappa: float, width: float, plain: bool, repeat: int) 
     t_full = time.perf_counter() - t0
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6  # kB -> GB on Linux
     nb = {}
-    for precision in ("mixed", "double"):
-        opts = replace(BearingOptions(), precision=precision)
+    for name, change in NEIGHBOUR_VARIANTS.items():
+        opts = replace(BearingOptions(), **change)
         runs = []
         for _ in range(repeat):
             t0 = time.perf_counter()
             n = solve_bearing(preset("bearing", kappa=kappa * 10 ** -0.1), g, level, initial=s, options=opts)
             runs.append(dict(n.stats, wall_time=time.perf_counter() - t0))
-        nb[precision] = sorted(runs, key=lambda r: r["wall_time"])[len(runs) // 2]  # the median run
-        nb[precision]["wall_times"] = [r["wall_time"] for r in runs]
+        nb[name] = sorted(runs, key=lambda r: r["wall_time"])[len(runs) // 2]  # the median run
+        nb[name]["wall_times"] = [r["wall_time"] for r in runs]
     return dict(out, dofs=s.mesh_info["dofs"], full=dict(s.stats, wall_time=t_full),
-                neighbour=nb["mixed"], neighbour_double=nb["double"], peak_rss_gb=peak, qoi=s.qoi)
+                neighbour=nb.pop("default"), neighbour_baselines=nb, peak_rss_gb=peak, qoi=s.qoi)
 
 
 def _row(level, dofs, kind, f, nb, peak):
@@ -71,7 +74,8 @@ def _row(level, dofs, kind, f, nb, peak):
     asm = f["assembly_seconds"] - st.get("assembly_seconds", 0.0)
     per = (asm + f["solve_seconds"] - st.get("solve_seconds", 0.0)) / max(it, 1)
     iters = f"{st['newton_iterations']}+{it}" if st else f"{it}"
-    tail = f"{nb['newton_iterations']:5d} {nb['wall_time']:7.1f}" if nb else f"{'':5s} {'':7s}"
+    tail = (f"{nb['newton_iterations']:5d} {nb['factorizations']:5d} {nb['wall_time']:7.1f}" if nb
+            else f"{'':5s} {'':5s} {'':7s}")
     return (f"{level:8s} {dofs:7d} | {kind:6s} {iters:>7s} {f['factorizations']:5d} {f['continuation_steps']:5d} "
             f"{f['assembly_seconds']:7.1f} {f['solve_seconds']:7.1f} {f['wall_time']:8.1f} {per:6.2f} "
             f"{asm / max(it, 1) / max(per, 1e-12):6.2f} | {'':9s} {tail} | {peak:7.2f}")
@@ -124,7 +128,7 @@ def main(argv=None):
         rows.append(json.loads(out.stdout.strip().splitlines()[-1]))
     print(f"bearing benchmark: kappa = {a.kappa:g} m^2, w = {a.width * 1e3:g} mm, Omega = 1 rad/s")
     hdr = (f"{'level':8s} {'DOFs':>7s} | {'solve':6s} {'iters':>7s} {'facts':>5s} {'steps':>5s} {'asm s':>7s} "
-           f"{'lin s':>7s} {'total s':>8s} {'s/iter':>6s} {'asm/it':>6s} | {'neighbour':9s} {'iters':>5s} "
+           f"{'lin s':>7s} {'total s':>8s} {'s/iter':>6s} {'asm/it':>6s} | {'neighbour':9s} {'iters':>5s} {'facts':>5s} "
            f"{'total s':>7s} | {'peak GB':>7s}")
     print(hdr)
     for r in rows:
@@ -135,10 +139,12 @@ def main(argv=None):
     print("(iters a+b: a on the coarse start level, b on the level; s/iter and asm/it: the level's own iterations;"
           f" neighbour: median of {a.repeat})")
     for r in rows:
-        m, d = r["neighbour"], r["neighbour_double"]
-        print(f"{r['level']}: neighbour step, mixed precision {m['wall_time']:.1f} s ({m['newton_iterations']} it, "
-              f"linear {m['solve_seconds']:.1f} s) / double precision {d['wall_time']:.1f} s ({d['newton_iterations']} "
-              f"it, linear {d['solve_seconds']:.1f} s) = {m['wall_time'] / d['wall_time']:.2f}")
+        m = r["neighbour"]
+        for name, d in r["neighbour_baselines"].items():
+            print(f"{r['level']}: neighbour step, default {m['wall_time']:.1f} s ({m['newton_iterations']} it, "
+                  f"{m['factorizations']} fact, linear {m['solve_seconds']:.1f} s) / {name} {d['wall_time']:.1f} s "
+                  f"({d['newton_iterations']} it, {d['factorizations']} fact, linear {d['solve_seconds']:.1f} s) = "
+                  f"{m['wall_time'] / d['wall_time']:.2f}")
     for r in rows:
         if "plain" in r:
             d = max(abs(r["qoi"][k] - r["plain_qoi"][k]) / abs(r["plain_qoi"][k]) for k in LOADS)
