@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from porosurrogate.fom.bearing import BearingModel, reference_mesh, solve_bearing
+from porosurrogate.fom.bearing import BearingModel, BearingOptions, reference_mesh, solve_bearing
 from porosurrogate.fom.bearing_mesh import bearing_mesh, theta_points
 from porosurrogate.fom.newton import ConvergenceError
 from porosurrogate.params import BearingGeometry, ParameterError, preset
@@ -157,6 +157,8 @@ def test_bad_input():
         preset("bearing", kappa=-1.0)
     with pytest.raises(ParameterError):
         solve_bearing(preset("bearing"), g, "coarse", initial=np.zeros(10))
+    with pytest.raises(ParameterError, match="reuse = 1 is out of range"):
+        solve_bearing(preset("bearing"), g, "coarse", options=BearingOptions(reuse=1.0))
 
 
 @pytest.mark.slow
@@ -295,7 +297,7 @@ def test_sweep_keeps_the_converged_points_of_a_chain_that_stops(tmp_path, monkey
 def test_continuation_jumps_past_a_stall_or_names_the_limit_point():
     """_continue: steps that keep failing near a limit point end in one jump to the target from
     the last converged state; if the jump fails too, the error names the limit point."""
-    from porosurrogate.fom.bearing import BearingOptions, _continue
+    from porosurrogate.fom.bearing import _continue
     from porosurrogate.fom.newton import NewtonStats
 
     class Fold:
@@ -360,8 +362,6 @@ def test_default_nested_start_matches_the_continuation_on_default():
     the solution of the whole continuation on `default` in far fewer `default` iterations
     (measured at kappa = 1e-15: 17 against 76, QoIs equal to 5 digits)."""
     from dataclasses import replace
-
-    from porosurrogate.fom.bearing import BearingOptions
 
     mat, g = preset("bearing", kappa=1e-15), BearingGeometry(width=3.5e-3)
     nested = solve_bearing(mat, g, "default")

@@ -130,6 +130,8 @@ class BearingModel:
         if opt.start_level is not None:
             check_mesh_level(opt.start_level)
         check_precision(opt.precision)
+        if opt.reuse is not None:
+            _check("reuse", opt.reuse, 0.0, 1.0, high_open=True)
         self.elastic = bool(elastic)
         self.scales = sc = Scales(length=LENGTH, stress=material.shear_modulus, time=1.0 / geometry.speed)
         self.mesh = m = bearing_mesh(mesh, geometry, LENGTH)
