@@ -108,7 +108,8 @@ class BearingOptions:
     min_wall_step: float = 1e-3  # likewise for the wall-in, fraction of delta
     reuse: float | None = 0.6  # modified Newton (newton.newton(reuse=...)): chord steps on the last factorisation
     # while each lowers the residual to 0.6x or less (measured at `default`, 5 neighbour steps over kappa and width:
-    # 76 s against 94 s in all, 2-9 instead of 4-10 factorisations each; cold solves unchanged); None = off
+    # 74 s against 92 s in all, 2-7 instead of 4-10 factorisations each, bench/newton_reuse.py; cold solves unchanged);
+    # None = off
     precision: str = "mixed"  # of the PARDISO factorisations: "mixed" = single-precision factors, every solve
     # refined to double-precision accuracy (linsolve.PardisoSolver; measured at `default`: 1.3 s against 2.2 s per
     # factorisation, the same Newton histories); "double"

@@ -63,27 +63,37 @@ def newton(problem, x0: np.ndarray, solver, rtol: float = 1e-9, atol: float = 1e
     """
     stats = NewtonStats()
     free = problem.free
+
+    def evaluate(xt, want_matrix=True):
+        """(residual, tangent or None, free residual norm) at xt, timed as assembly."""
+        t0 = time.perf_counter()
+        rt, At = problem.evaluate(xt, want_matrix=want_matrix)
+        stats.assembly_seconds += time.perf_counter() - t0
+        return rt, At, float(np.linalg.norm(rt[free]))
+
+    def correction(rhs, A=None):
+        """(free part, full-length vector) of the solve for rhs, after factorising A if given; timed."""
+        t0 = time.perf_counter()
+        if A is not None:
+            solver.factorize(A)
+            stats.factorizations += 1
+        dx_free = solver.solve(rhs)
+        stats.solve_seconds += time.perf_counter() - t0
+        dx = np.zeros(len(x0))
+        dx[free] = dx_free
+        return dx_free, dx
+
     x = x0.copy()
     ref_predictor = 0.0
     if increment is not None:
-        t0 = time.perf_counter()
-        r, A = problem.evaluate(x)
         eps = 1e-7
-        r_eps = problem.residual(x + eps * increment)
-        stats.assembly_seconds += time.perf_counter() - t0
-        t0 = time.perf_counter()
-        solver.factorize(A)
+        r, A, _ = evaluate(x)
+        r_eps, _, _ = evaluate(x + eps * increment, want_matrix=False)
         rhs = -(r + (r_eps - r) / eps)[free]
         ref_predictor = float(np.linalg.norm(rhs))
-        dx_free = solver.solve(rhs)
-        stats.solve_seconds += time.perf_counter() - t0
-        stats.factorizations += 1
-        x = x + increment
-        x[free] += dx_free
-    t0 = time.perf_counter()
-    r, A = problem.evaluate(x)
-    stats.assembly_seconds += time.perf_counter() - t0
-    norm = float(np.linalg.norm(r[free]))
+        _, dx = correction(rhs, A)
+        x = x + increment + dx
+    r, A, norm = evaluate(x)
     if not np.isfinite(norm):
         raise ConvergenceError(f"{label}: residual is not finite at the initial guess", [norm])
     ref = max(norm, ref_predictor) if r_ref is None else r_ref
@@ -99,16 +109,9 @@ def newton(problem, x0: np.ndarray, solver, rtol: float = 1e-9, atol: float = 1e
                 stats.history,
             )
         if chord:
-            t0 = time.perf_counter()
-            dx_free = solver.solve(-r[free])
-            stats.solve_seconds += time.perf_counter() - t0
-            dx = np.zeros_like(x)
-            dx[free] = dx_free
+            dx_free, dx = correction(-r[free])
             step = 1.0 if step_limit is None else float(step_limit(x, dx))
-            t0 = time.perf_counter()
-            rt, _ = problem.evaluate(x + step * dx, want_matrix=False)
-            stats.assembly_seconds += time.perf_counter() - t0
-            nt = float(np.linalg.norm(rt[free]))
+            rt, _, nt = evaluate(x + step * dx, want_matrix=False)
             if np.all(np.isfinite(dx_free)) and np.isfinite(nt) and nt < norm:
                 # a chord step that lowers the residual is kept; the next one only if it was a good one
                 stats.iterations += 1
@@ -118,28 +121,17 @@ def newton(problem, x0: np.ndarray, solver, rtol: float = 1e-9, atol: float = 1e
                 if chord or norm <= tol:
                     continue
             chord = False
-            t0 = time.perf_counter()
-            r, A = problem.evaluate(x)
-            stats.assembly_seconds += time.perf_counter() - t0
-        t0 = time.perf_counter()
-        solver.factorize(A)
-        dx_free = solver.solve(-r[free])
-        stats.solve_seconds += time.perf_counter() - t0
-        stats.factorizations += 1
+            r, A, _ = evaluate(x)
+        dx_free, dx = correction(-r[free], A)
         if not np.all(np.isfinite(dx_free)):
             raise ConvergenceError(f"{label}: linear solve produced non-finite values", stats.history)
-        dx = np.zeros_like(x)
-        dx[free] = dx_free
         small_step = np.abs(dx_free).max() <= xtol * max(np.abs(x).max(), 1e-300)
         step = 1.0 if step_limit is None else float(step_limit(x, dx))
         for k in range(max_halvings + 1):
             xt = x + step * dx
-            t0 = time.perf_counter()
             # trials are checked on the residual alone; the tangent is assembled once one is accepted
             # and Newton goes on (none at rejected trials or at the converged iterate)
-            rt, _ = problem.evaluate(xt, want_matrix=False)
-            stats.assembly_seconds += time.perf_counter() - t0
-            nt = float(np.linalg.norm(rt[free]))
+            rt, _, nt = evaluate(xt, want_matrix=False)
             if np.isfinite(nt) and (nt < norm or nt <= tol or small_step):
                 break
             if norm <= stagnation * ref:
@@ -158,9 +150,7 @@ def newton(problem, x0: np.ndarray, solver, rtol: float = 1e-9, atol: float = 1e
         if reuse is not None and nt <= reuse * norm and not small_step:
             chord = True  # good progress: try the same factorisation next
         elif not small_step and nt > tol:
-            t0 = time.perf_counter()
-            rt, At = problem.evaluate(xt)
-            stats.assembly_seconds += time.perf_counter() - t0
+            rt, At, _ = evaluate(xt)
         x, r, A, norm = xt, rt, At, nt
         stats.history.append(norm)
         if small_step:
