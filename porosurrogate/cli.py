@@ -15,7 +15,8 @@ import sys
 from .fom.newton import ConvergenceError
 from .params import ParameterError
 
-COMMANDS = ["relax", "relax_sweep", "bearing", "sweep", "generate", "dataset"]
+COMMANDS = ["query", "map", "train_gp", "validate", "relax", "relax_sweep", "bearing", "sweep", "generate", "dataset",
+            "train_rom", "rom"]
 
 
 def _modules():
