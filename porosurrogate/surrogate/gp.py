@@ -1,0 +1,211 @@
+"""Gaussian-process surrogate of the bearing's quantities of interest.
+
+One scikit-learn ``GaussianProcessRegressor`` per QoI (kernel ``c · Matérn-5/2(ℓ₁, ℓ₂, ℓ₃)
++ σ²_n``, ``normalize_y``, restarts of the marginal-likelihood fit) on unit-cube features
+of (κ, w, Ω) (``transforms.features``), in a latent output z = T(y) (``transforms``).
+Fitting uses scikit-learn; prediction uses the stored posterior (``posterior.Posterior``)
+and numpy alone, so a query does not import scikit-learn, xarray or the finite-element code.
+
+Fluid/solid ratios are not regressed on their own: F_f/F_s has a pole where the solid
+load changes sign (the backing surface's can), so r = f/(1 − f) is derived from the
+fluid load fraction f, and its median and bounds are those of f mapped through r, a
+monotone map on each side of f = 1 (an interval of f containing 1 maps to (−∞, ∞)).
+
+API in scikit-learn's shape: ``Surrogate(...).fit(dataset) -> self``,
+``predict(kappa, width, speed) -> {qoi: {"mean", "median", "lower95", "upper95"}}``,
+``extrapolation(kappa, width, speed)``, ``save(path)``, ``Surrogate.load(path)``.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+
+from ..params import ParameterError
+from . import transforms as tf
+from .posterior import Posterior
+
+# QoI -> preferred latent transform (falls back to identity where the training values forbid it)
+REGRESSED = {
+    "fluid_load_bs": "log", "solid_load_bs": "log", "fluid_load_ls": "log", "solid_load_ls": "log",
+    "total_load": "log", "fluid_load_fraction_bs": "logit", "fluid_load_fraction_ls": "logit",
+    "peak_pressure": "log", "peak_von_mises": "log", "min_gap": "log",
+}
+# derived QoI -> the fluid load fraction it is computed from
+DERIVED = {"fluid_solid_ratio_bs": "fluid_load_fraction_bs", "fluid_solid_ratio_ls": "fluid_load_fraction_ls"}
+PARAMETERS = ("kappa", "width", "speed")
+PARAMETER_UNITS = {"kappa": "m2", "width": "m", "speed": "rad/s"}
+
+
+class ExtrapolationWarning(UserWarning):
+    """A query outside the training box or nearest to a failed training sample."""
+
+
+def _check_points(kappa, width, speed):
+    arrays = np.broadcast_arrays(*(np.atleast_1d(np.asarray(a, dtype=float)) for a in (kappa, width, speed)))
+    for name, a in zip(PARAMETERS, arrays):
+        bad = ~(np.isfinite(a) & (a > 0))
+        if bad.any():
+            raise ParameterError(f"{name} = {a[bad][0]!r} {PARAMETER_UNITS[name]}: must be a positive finite number")
+    return [a.ravel() for a in arrays]
+
+
+class Surrogate:
+    """GP surrogate of the bearing QoIs.
+
+    Parameters: ``features`` ("mobility" or "log", see ``transforms``), ``restarts``
+    (optimiser restarts per QoI), ``seed`` (their random state), ``verbose`` (tqdm on stderr).
+    Fitted attributes end in ``_``.
+    """
+
+    kind = "gp"
+
+    def __init__(self, features: str = "mobility", restarts: int = 5, seed: int = 0, verbose: bool = False):
+        self.features = features
+        self.restarts = restarts
+        self.seed = seed
+        self.verbose = verbose
+
+    # ------------------------------------------------------------------ fit
+    def fit(self, dataset) -> "Surrogate":
+        """Fit every QoI on the converged samples (``status == 0``) of a campaign dataset."""
+        from sklearn.gaussian_process import GaussianProcessRegressor
+        from sklearn.gaussian_process.kernels import ConstantKernel, Matern, WhiteKernel
+        from tqdm import tqdm
+
+        if self.features not in tf.FEATURES:
+            raise ParameterError(f"features {self.features!r}: expected one of {', '.join(tf.FEATURES)}")
+        if int(self.restarts) < 0:
+            raise ParameterError(f"restarts = {self.restarts}: must be >= 0")
+        missing = [q for q in list(REGRESSED) + list(PARAMETERS) + ["status"] if q not in dataset.variables]
+        if missing:
+            raise ParameterError(f"dataset lacks {', '.join(missing)}: not a bearing campaign dataset")
+        status = np.asarray(dataset["status"].values)
+        ok = status == 0
+        if ok.sum() < 4:
+            raise ParameterError(f"dataset has {int(ok.sum())} converged samples: at least 4 are needed")
+        self.bounds_ = {p: tuple(float(v) for v in np.ravel(dataset.attrs[f"bounds_{p}"])) for p in PARAMETERS}
+        raw = {p: np.asarray(dataset[p].values, float) for p in PARAMETERS}
+        self.train_inputs_ = {p: raw[p][ok] for p in PARAMETERS}
+        self.failed_inputs_ = {p: raw[p][status == 1] for p in PARAMETERS}
+        self.X_ = tf.features(*(self.train_inputs_[p] for p in PARAMETERS), self.bounds_, self.features)
+        self.mesh_level_ = str(dataset.attrs.get("mesh_level", "unknown"))
+        self.fom_source_sha256_ = str(dataset.attrs.get("fom_source_sha256", "unrecorded"))
+        self.units_ = {q: str(dataset[q].attrs.get("units", "1")) for q in list(REGRESSED) + list(DERIVED)
+                       if q in dataset.variables}
+        for q in DERIVED:
+            self.units_.setdefault(q, "1")
+        self.train_outputs_, self.transforms_, self.posteriors_ = {}, {}, {}
+        self.log_marginal_likelihood_ = {}
+        for i, q in enumerate(tqdm(REGRESSED, desc="train-gp", unit="qoi", disable=not self.verbose)):
+            y = np.asarray(dataset[q].values, float)[ok]
+            if not np.all(np.isfinite(y)):
+                raise ParameterError(f"dataset QoI {q} has non-finite values at converged samples")
+            kind = tf.choose_transform(y, REGRESSED[q])
+            kernel = (ConstantKernel(1.0, (1e-3, 1e3))
+                      * Matern(length_scale=np.full(3, 0.5), length_scale_bounds=(1e-2, 1e2), nu=2.5)
+                      + WhiteKernel(1e-4, (1e-10, 1e-1)))
+            gpr = GaussianProcessRegressor(kernel, alpha=1e-10, normalize_y=True,
+                                           n_restarts_optimizer=int(self.restarts), random_state=self.seed + i)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # bound-hitting ConvergenceWarnings: the bounds are deliberate
+                gpr.fit(self.X_, tf.forward(kind, y))
+            k = gpr.kernel_
+            self.train_outputs_[q] = y
+            self.transforms_[q] = kind
+            self.log_marginal_likelihood_[q] = float(gpr.log_marginal_likelihood_value_)
+            self.posteriors_[q] = Posterior(
+                X=self.X_, constant=float(k.k1.k1.constant_value), length_scale=np.asarray(k.k1.k2.length_scale, float),
+                noise=float(k.k2.noise_level), z_mean=float(np.ravel(gpr._y_train_mean)[0]),
+                z_std=float(np.ravel(gpr._y_train_std)[0]), alpha=np.asarray(gpr.alpha_, float).ravel(),
+                L=np.asarray(gpr.L_, float))
+        return self
+
+    # ------------------------------------------------------------------ predict
+    @property
+    def qoi_names(self) -> list[str]:
+        return list(REGRESSED) + list(DERIVED)
+
+    def _check_fitted(self):
+        if not hasattr(self, "posteriors_"):
+            raise ParameterError("this Surrogate is not fitted: call fit(dataset) or Surrogate.load(path)")
+
+    def latent(self, kappa, width, speed, qois=None) -> dict:
+        """{qoi: (m, s)} latent Gaussian per point, for the regressed QoIs ``qois`` (default all)."""
+        self._check_fitted()
+        k, w, s = _check_points(kappa, width, speed)
+        X = tf.features(k, w, s, self.bounds_, self.features)
+        return {q: self.posteriors_[q].predict(X) for q in (qois or REGRESSED)}
+
+    def predict(self, kappa, width, speed, qois=None) -> dict:
+        """{qoi: {"mean", "median", "lower95", "upper95"}} arrays over the points (SI units).
+
+        Warns (``ExtrapolationWarning``) when a point lies outside the training box or
+        nearest to a failed training sample (``extrapolation``)."""
+        wanted = list(qois) if qois is not None else self.qoi_names
+        unknown = [q for q in wanted if q not in self.qoi_names]
+        if unknown:
+            raise ParameterError(f"unknown QoI {unknown[0]!r}: expected one of {', '.join(self.qoi_names)}")
+        need = sorted({DERIVED.get(q, q) for q in wanted}, key=list(REGRESSED).index)
+        lat = self.latent(kappa, width, speed, need)
+        flags = self.extrapolation(kappa, width, speed)
+        if flags.any():
+            warnings.warn(f"{int(flags.sum())} of {flags.size} points outside the training box or in a region "
+                          "of failed training samples: the answer there is an extrapolation", ExtrapolationWarning,
+                          stacklevel=2)
+        out = {}
+        for q in wanted:
+            if q in DERIVED:
+                out[q] = self._ratio(*lat[DERIVED[q]], self.transforms_[DERIVED[q]])
+            else:
+                out[q] = tf.predictive(self.transforms_[q], *lat[q])
+        return out
+
+    @staticmethod
+    def _ratio(m, s, kind) -> dict:
+        """r = f/(1 − f) of the fraction f = T⁻¹(N(m, s²)): median and bounds mapped; the mean is the
+        lognormal mean when T is the logit (r = exp z), else the median (r has a pole at f = 1)."""
+        f = {b: tf.inverse(kind, m + c * tf.Z95 * s) for b, c in (("median", 0), ("lower95", -1), ("upper95", 1))}
+        r = {b: v / (1.0 - v) for b, v in f.items()}
+        if kind == "logit":
+            r["mean"] = np.exp(m + 0.5 * s * s)
+        else:
+            r["mean"] = r["median"].copy()
+            pole = (f["lower95"] < 1.0) & (f["upper95"] > 1.0)
+            r["lower95"] = np.where(pole, -np.inf, r["lower95"])
+            r["upper95"] = np.where(pole, np.inf, r["upper95"])
+        return {b: r[b] for b in ("mean", "median", "lower95", "upper95")}
+
+    def extrapolation(self, kappa, width, speed) -> np.ndarray:
+        """True where a point is outside the training box (the dataset's design bounds) or its
+        nearest training design point, in the unit cube of (log₁₀κ, w, log₁₀Ω), is a failed sample."""
+        self._check_fitted()
+        k, w, s = _check_points(kappa, width, speed)
+        outside = np.zeros(k.size, bool)
+        for name, a in zip(PARAMETERS, (k, w, s)):
+            lo, hi = self.bounds_[name]
+            outside |= (a < lo * (1 - 1e-9)) | (a > hi * (1 + 1e-9))
+        if self.failed_inputs_["kappa"].size:
+            q = tf.features(k, w, s, self.bounds_, "log")
+            ok = tf.features(*(self.train_inputs_[p] for p in PARAMETERS), self.bounds_, "log")
+            bad = tf.features(*(self.failed_inputs_[p] for p in PARAMETERS), self.bounds_, "log")
+            d_ok = ((q[:, None, :] - ok[None]) ** 2).sum(-1).min(1)
+            d_bad = ((q[:, None, :] - bad[None]) ** 2).sum(-1).min(1)
+            outside |= d_bad < d_ok
+        return outside
+
+    # ------------------------------------------------------------------ files
+    def save(self, path: str) -> None:
+        """Write the fitted model as a netCDF file (data only, never pickle), atomically."""
+        from .io import save_surrogate
+
+        self._check_fitted()
+        save_surrogate(self, path)
+
+    @classmethod
+    def load(cls, path: str) -> "Surrogate":
+        """Rebuild a fitted surrogate from its file without refitting (``io.load_surrogate``)."""
+        from .io import load_surrogate
+
+        return load_surrogate(path)
