@@ -54,3 +54,113 @@ def plot_relaxation_sweep(sweep, path: str) -> None:
     for ax in (a, b):
         ax.grid(alpha=0.3)
     save(fig, path)
+
+
+_AXIS_LABEL = {"kappa": "permeability $\\kappa$ [m$^2$]", "width": "bearing width $w$ [mm]",
+               "speed": "rotation speed $\\Omega$ [rad/s]"}
+_AXIS_SCALE = {"kappa": 1.0, "width": 1e3, "speed": 1.0}  # width shown in mm
+
+
+def plot_design_map(model, m: dict, path: str) -> None:
+    """Design-space map: filled contours of the QoI's mean, labelled contour lines of peak
+    pressure [kPa], hatching where the 95 % interval is wider than the threshold, the
+    extrapolation region outlined, training points (filled: within an eighth of the third
+    parameter's range of the slice) and failed samples marked."""
+    import numpy as np
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    from .surrogate import transforms as tf
+
+    x, y = m["x"], m["y"]
+    X = m["x_values"] * _AXIS_SCALE[x]
+    Y = m["y_values"] * _AXIS_SCALE[y]
+    fig, ax = plt.subplots(figsize=(7.6, 5.4))
+    cf = ax.contourf(X, Y, m["mean"], levels=16, cmap="viridis")
+    cb = fig.colorbar(cf, ax=ax)
+    cb.set_label(f"{m['qoi']} [{m['units']}] (GP mean)")
+    kpa = m["contour"] / 1e3 if m["contour_units"] == "Pa" else m["contour"]
+    cs = ax.contour(X, Y, kpa, levels=8, colors="white", linewidths=0.8)
+    ax.clabel(cs, fontsize=7, fmt="%.3g")
+    if m["uncertain"].any():
+        ax.contourf(X, Y, m["uncertain"].astype(float), levels=[0.5, 1.5], colors="none", hatches=["///"])
+    if m["extrapolation"].any():
+        ax.contour(X, Y, m["extrapolation"].astype(float), levels=[0.5], colors="red", linewidths=1.2,
+                   linestyles="--")
+    third, value = m["third"], m["third_value"]
+    names = ("kappa", "width", "speed")
+    train = {p: model.train_inputs_[p] for p in names}
+    failed = {p: model.failed_inputs_[p] for p in names}
+    feat = lambda d: tf.features(d["kappa"], d["width"], d["speed"], model.bounds_, "log")  # noqa: E731
+    col = names.index(third)
+    slice_pos = feat({p: np.array([value if p == third else model.bounds_[p][0]]) for p in names})[0, col]
+    near = np.abs(feat(train)[:, col] - slice_pos) <= 0.125
+    ax.scatter(train[x][~near] * _AXIS_SCALE[x], train[y][~near] * _AXIS_SCALE[y], s=9, c="0.75",
+               edgecolors="0.3", linewidths=0.4, zorder=3)
+    ax.scatter(train[x][near] * _AXIS_SCALE[x], train[y][near] * _AXIS_SCALE[y], s=26, c="white",
+               edgecolors="black", linewidths=0.8, zorder=4)
+    if failed["kappa"].size:
+        ax.scatter(failed[x] * _AXIS_SCALE[x], failed[y] * _AXIS_SCALE[y], s=50, marker="x", c="red",
+                   linewidths=1.6, zorder=5)
+    for name, setter in ((x, ax.set_xscale), (y, ax.set_yscale)):
+        if name != "width":
+            setter("log")
+    ax.set_xlabel(_AXIS_LABEL[x])
+    ax.set_ylabel(_AXIS_LABEL[y])
+    shown = value * _AXIS_SCALE[third]
+    tunit = {"kappa": "m$^2$", "width": "mm", "speed": "rad/s"}[third]
+    ax.set_title(f"{m['qoi']} at {third} = {shown:.3g} {tunit} ({model.mesh_level_} mesh GP, "
+                 f"{len(model.X_)} training samples)", fontsize=9)
+    thr = (f"{m['threshold']:g}" if m["threshold_kind"] == "absolute" else f"{m['threshold']:.0%} of the mean")
+    handles = [
+        Line2D([], [], color="0.4", lw=0.8, label="peak pressure [kPa] (white lines)"),
+        Patch(facecolor="none", edgecolor="black", hatch="///", label=f"95 % interval wider than {thr}"),
+        Line2D([], [], color="red", ls="--", label="extrapolation region"),
+        Line2D([], [], ls="", marker="o", mfc="white", mec="black", label="training samples near this slice"),
+        Line2D([], [], ls="", marker="o", mfc="0.75", mec="0.3", ms=4, label="other training samples (projected)"),
+        Line2D([], [], ls="", marker="x", c="red", label="failed samples (projected)"),
+    ]
+    ax.legend(handles=handles, fontsize=7, loc="upper left", bbox_to_anchor=(0.0, -0.13), ncol=2, frameon=False)
+    save(fig, path)
+
+
+def plot_parity(dataset, indices, pred: dict, report: dict, path: str) -> None:
+    """Parity plot: the model's answer against the full model's per QoI, with 95 % bars where
+    the model gives intervals, and the QoI's median / max relative error in each panel."""
+    import numpy as np
+
+    names = list(report["qoi"])
+    ncol = 4
+    nrow = -(-len(names) // ncol)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(3.1 * ncol, 2.9 * nrow), squeeze=False)
+    for ax, q in zip(axes.ravel(), names):
+        y = np.asarray(dataset[q].values, float)[indices]
+        p = pred[q]
+        m = np.asarray(p["mean"], float)
+        if "lower95" in p:
+            lo = np.clip(m - p["lower95"], 0, None)
+            hi = np.clip(p["upper95"] - m, 0, None)
+            finite = np.isfinite(lo) & np.isfinite(hi)
+            ax.errorbar(y[finite], m[finite], yerr=[lo[finite], hi[finite]], fmt="o", ms=3, lw=0.8,
+                        capsize=1.5, color="C0")
+            ax.plot(y[~finite], m[~finite], "s", ms=3, color="C3")
+        else:
+            ax.plot(y, m, "o", ms=3, color="C0")
+        both = np.concatenate([y, m])
+        lo_, hi_ = both.min(), both.max()
+        ax.plot([lo_, hi_], [lo_, hi_], "k-", lw=0.6)
+        if np.all(both > 0) and hi_ / lo_ > 20:
+            ax.set_xscale("log")
+            ax.set_yscale("log")
+        e = report["qoi"][q]
+        ax.set_title(f"{q}\nmedian {e['median_rel_error']:.2%}, max {e['max_rel_error']:.2%}", fontsize=8)
+        ax.set_xlabel(f"FOM [{e['units']}]", fontsize=7)
+        ax.set_ylabel(f"{report['model']} [{e['units']}]", fontsize=7)
+        ax.tick_params(labelsize=6)
+        ax.grid(alpha=0.3)
+    for ax in axes.ravel()[len(names):]:
+        ax.axis("off")
+    fig.suptitle(f"{report['model']} against the full model: {report['n_test']} test samples "
+                 f"({report['mesh_level']} mesh)", fontsize=10)
+    fig.tight_layout()
+    save(fig, path)

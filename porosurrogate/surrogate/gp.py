@@ -177,23 +177,30 @@ class Surrogate:
             r["upper95"] = np.where(pole, np.inf, r["upper95"])
         return {b: r[b] for b in ("mean", "median", "lower95", "upper95")}
 
-    def extrapolation(self, kappa, width, speed) -> np.ndarray:
-        """True where a point is outside the training box (the dataset's design bounds) or its
-        nearest training design point, in the unit cube of (log₁₀κ, w, log₁₀Ω), is a failed sample."""
+    def extrapolation_reasons(self, kappa, width, speed) -> list[str]:
+        """Per point: "" inside the trusted region, else why not: outside the training box (the
+        dataset's design bounds), or nearest (in the unit cube of log₁₀κ, w, log₁₀Ω) to a failed
+        training sample rather than to a converged one."""
         self._check_fitted()
         k, w, s = _check_points(kappa, width, speed)
-        outside = np.zeros(k.size, bool)
+        why = [[] for _ in range(k.size)]
         for name, a in zip(PARAMETERS, (k, w, s)):
             lo, hi = self.bounds_[name]
-            outside |= (a < lo * (1 - 1e-9)) | (a > hi * (1 + 1e-9))
+            for i in np.flatnonzero((a < lo * (1 - 1e-9)) | (a > hi * (1 + 1e-9))):
+                why[i].append(f"outside the training box in {name} [{lo:.4g}, {hi:.4g}] {PARAMETER_UNITS[name]}")
         if self.failed_inputs_["kappa"].size:
             q = tf.features(k, w, s, self.bounds_, "log")
             ok = tf.features(*(self.train_inputs_[p] for p in PARAMETERS), self.bounds_, "log")
             bad = tf.features(*(self.failed_inputs_[p] for p in PARAMETERS), self.bounds_, "log")
             d_ok = ((q[:, None, :] - ok[None]) ** 2).sum(-1).min(1)
             d_bad = ((q[:, None, :] - bad[None]) ** 2).sum(-1).min(1)
-            outside |= d_bad < d_ok
-        return outside
+            for i in np.flatnonzero(d_bad < d_ok):
+                why[i].append("nearest to a failed training sample")
+        return ["; ".join(r) for r in why]
+
+    def extrapolation(self, kappa, width, speed) -> np.ndarray:
+        """Boolean per point: True where ``extrapolation_reasons`` gives a reason."""
+        return np.array([bool(r) for r in self.extrapolation_reasons(kappa, width, speed)])
 
     # ------------------------------------------------------------------ files
     def save(self, path: str) -> None:
