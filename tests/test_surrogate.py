@@ -1,0 +1,321 @@
+"""Gaussian-process surrogate: transforms, the numpy posterior against scikit-learn, interval
+coverage where the truth is known, extrapolation, model files, and the query/map/train-gp CLI."""
+
+import json
+import os
+import pickle
+import subprocess
+import sys
+import warnings
+
+import netCDF4
+import numpy as np
+import pytest
+import xarray as xr
+
+from porosurrogate.cli import main
+from porosurrogate.params import ParameterError
+from porosurrogate.surrogate import DEFAULT_MODEL, DERIVED, REGRESSED, ExtrapolationWarning, Surrogate
+from porosurrogate.surrogate import transforms as tf
+from porosurrogate.surrogate.posterior import Posterior
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+TRAIN = os.path.join(ROOT, "datasets", "bearing_train.nc")
+BOUNDS = {"kappa": (1e-17, 1e-12), "width": (1.5e-3, 8e-3), "speed": (0.1, 10.0)}
+
+
+def truth(kappa, width, speed):
+    """Smooth synthetic QoIs of the right signs and ranges (a stand-in bearing)."""
+    a = (np.log10(kappa) + 17) / 5 - np.log10(speed) / 4   # ~ mobility
+    b = (width - 1.5e-3) / 6.5e-3
+    f_bs = 1.0 / (1.0 + np.exp(3.0 * (a - 0.6) + 0.5 * b))
+    f_ls = 1.0 / (1.0 + np.exp(2.5 * (a - 0.8) - 0.3 * b))
+    total = 0.05 + 0.3 * b + 0.02 * np.sin(3 * a)
+    return {
+        "fluid_load_bs": total * f_bs, "solid_load_bs": total * (1 - f_bs) - 0.03,
+        "fluid_load_ls": total * f_ls, "solid_load_ls": total * (1 - f_ls), "total_load": total,
+        "fluid_load_fraction_bs": f_bs, "fluid_load_fraction_ls": f_ls,
+        "peak_pressure": 1e3 * np.exp(2 * (1 - a) + b), "peak_von_mises": 2e4 * (1 + 0.3 * a * b),
+        "min_gap": 8.7e-7 * (1 + 0.01 * a),
+    }
+
+
+def synthetic_dataset(n=64, seed=3, failed=()):
+    from scipy.stats import qmc
+
+    u = qmc.Sobol(3, seed=seed).random(n)
+    k = 10 ** (-17 + 5 * u[:, 0])
+    w = 1.5e-3 + 6.5e-3 * u[:, 1]
+    s = 10 ** (-1 + 2 * u[:, 2])
+    status = np.zeros(n, np.int8)
+    status[list(failed)] = 1
+    vals = truth(k, w, s)
+    data = {q: ("sample", np.where(status == 0, v, np.nan), {"units": "N" if "load" in q and "fraction" not in q
+                                                             else "1"}) for q, v in vals.items()}
+    data["status"] = ("sample", status)
+    ds = xr.Dataset(data, coords={"kappa": ("sample", k), "width": ("sample", w), "speed": ("sample", s)})
+    ds.attrs.update({f"bounds_{p}": np.array(v) for p, v in BOUNDS.items()})
+    ds.attrs.update(mesh_level="synthetic", fom_source_sha256="test")
+    return ds
+
+
+@pytest.fixture(scope="module")
+def fitted():
+    return Surrogate(restarts=1, seed=0).fit(synthetic_dataset())
+
+
+# ----------------------------------------------------------------------------- transforms
+def test_transforms_round_trip_and_quantiles():
+    rng = np.random.default_rng(0)
+    for kind, y in (("identity", rng.normal(size=50)), ("log", rng.uniform(1e-8, 1e3, 50)),
+                    ("logit", rng.uniform(1e-6, 1 - 1e-6, 50))):
+        np.testing.assert_allclose(tf.inverse(kind, tf.forward(kind, y)), y, rtol=1e-10, atol=1e-15)
+    # mean and bounds of the back-transformed Gaussian against sampling
+    m, s = np.array([0.3]), np.array([0.8])
+    z = m + s * rng.standard_normal(400_000)
+    for kind in ("log", "logit"):
+        p = tf.predictive(kind, m, s)
+        yz = tf.inverse(kind, z)
+        assert p["mean"][0] == pytest.approx(yz.mean(), rel=5e-3)
+        assert np.mean(yz < p["lower95"][0]) == pytest.approx(0.025, abs=2e-3)
+        assert np.mean(yz > p["upper95"][0]) == pytest.approx(0.025, abs=2e-3)
+        assert p["lower95"][0] < p["median"][0] < p["upper95"][0]
+
+
+def test_choose_transform_falls_back_to_identity():
+    assert tf.choose_transform([0.1, 2.0], "log") == "log"
+    assert tf.choose_transform([-0.1, 2.0], "log") == "identity"
+    assert tf.choose_transform([0.1, 0.9], "logit") == "logit"
+    assert tf.choose_transform([0.1, 1.2], "logit") == "identity"
+
+
+def test_mobility_feature_is_log_kappa_over_speed():
+    X = tf.features([1e-15, 1e-14], [3e-3, 3e-3], [1.0, 10.0], BOUNDS, "mobility")
+    assert X[0, 0] == pytest.approx(X[1, 0])  # same kappa/Omega
+    assert np.all((X >= 0) & (X <= 1))
+
+
+# ----------------------------------------------------------------------------- posterior
+def test_numpy_posterior_equals_scikit_learn():
+    from sklearn.gaussian_process import GaussianProcessRegressor
+    from sklearn.gaussian_process.kernels import ConstantKernel, Matern, WhiteKernel
+
+    rng = np.random.default_rng(1)
+    X = rng.uniform(size=(40, 3))
+    y = np.sin(4 * X[:, 0]) + X[:, 1] ** 2 + 0.01 * rng.standard_normal(40)
+    kernel = ConstantKernel(1.0) * Matern(length_scale=[0.5, 0.5, 0.5], nu=2.5) + WhiteKernel(1e-4)
+    gpr = GaussianProcessRegressor(kernel, alpha=1e-10, normalize_y=True, random_state=0).fit(X, y)
+    k = gpr.kernel_
+    post = Posterior(X=X, constant=k.k1.k1.constant_value, length_scale=np.asarray(k.k1.k2.length_scale),
+                     noise=k.k2.noise_level, z_mean=float(gpr._y_train_mean), z_std=float(gpr._y_train_std),
+                     alpha=gpr.alpha_.ravel(), L=gpr.L_)
+    Xs = rng.uniform(size=(200, 3))
+    m_ref, s_ref = gpr.predict(Xs, return_std=True)
+    m, s = post.predict(Xs)
+    np.testing.assert_allclose(m, m_ref, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(s, s_ref, rtol=1e-7)
+    assert post.factor_error() < 1e-8
+
+
+# ----------------------------------------------------------------------------- fit / predict
+def test_coverage_on_a_known_function(fitted):
+    rng = np.random.default_rng(7)
+    n = 300
+    k = 10 ** rng.uniform(-17, -12, n)
+    w = rng.uniform(1.5e-3, 8e-3, n)
+    s = 10 ** rng.uniform(-1, 1, n)
+    pred = fitted.predict(k, w, s)
+    y = truth(k, w, s)
+    for q in REGRESSED:
+        inside = np.mean((pred[q]["lower95"] <= y[q]) & (y[q] <= pred[q]["upper95"]))
+        assert 0.85 <= inside <= 1.0, (q, inside)
+        rel = np.abs(pred[q]["mean"] - y[q]) / np.abs(y[q])
+        assert np.median(rel) < 0.02, (q, np.median(rel))
+    f = y["fluid_load_fraction_bs"]
+    r = pred["fluid_solid_ratio_bs"]
+    inside = np.mean((r["lower95"] <= f / (1 - f)) & (f / (1 - f) <= r["upper95"]))
+    assert inside >= 0.85
+
+
+def test_transforms_chosen_from_the_data(fitted):
+    assert fitted.transforms_["solid_load_bs"] == "identity"  # the synthetic solid BS load changes sign
+    assert fitted.transforms_["fluid_load_fraction_ls"] == "logit"
+    assert fitted.transforms_["peak_pressure"] == "log"
+
+
+def test_extrapolation_flag_and_warning():
+    ds = synthetic_dataset(n=32, failed=(5,))
+    model = Surrogate(restarts=0).fit(ds)
+    inside = (1e-15, 4e-3, 1.0)
+    fk, fw, fs = (float(ds[p].values[5]) for p in ("kappa", "width", "speed"))
+    flags = model.extrapolation([inside[0], 1e-11, fk], [inside[1], 4e-3, fw], [inside[2], 1.0, fs])
+    assert flags.tolist() == [False, True, True]
+    reasons = model.extrapolation_reasons([1e-11, fk], [4e-3, fw], [1.0, fs])
+    assert "kappa" in reasons[0] and "failed" in reasons[1]
+    with pytest.warns(ExtrapolationWarning):
+        model.predict(1e-11, 4e-3, 1.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        model.predict(*inside)  # no warning inside
+
+
+def test_bad_query_points(fitted):
+    for bad in ((np.nan, 3e-3, 1.0), (1e-15, -1.0, 1.0), (1e-15, 3e-3, 0.0)):
+        with pytest.raises(ParameterError):
+            fitted.predict(*bad)
+    with pytest.raises(ParameterError, match="unknown QoI"):
+        fitted.predict(1e-15, 3e-3, 1.0, ["nope"])
+    with pytest.raises(ParameterError, match="not fitted"):
+        Surrogate().predict(1e-15, 3e-3, 1.0)
+
+
+# ----------------------------------------------------------------------------- files
+def test_save_load_reproduces_predictions(fitted, tmp_path):
+    path = str(tmp_path / "m.nc")
+    fitted.save(path)
+    back = Surrogate.load(path)
+    pts = (np.logspace(-16.5, -12.5, 7), np.linspace(2e-3, 7e-3, 7), np.logspace(-0.8, 0.8, 7))
+    a, b = fitted.predict(*pts), back.predict(*pts)
+    for q in fitted.qoi_names:
+        for key in ("mean", "lower95", "upper95"):
+            np.testing.assert_allclose(b[q][key], a[q][key], rtol=1e-12)
+    assert back.transforms_ == fitted.transforms_ and back.mesh_level_ == "synthetic"
+
+
+def _edit(path, fn):
+    with netCDF4.Dataset(path, "a") as nc:
+        fn(nc)
+
+
+def test_bad_model_files(fitted, tmp_path):
+    good = str(tmp_path / "good.nc")
+    fitted.save(good)
+    raw = open(good, "rb").read()
+    cases = {}
+    p = tmp_path / "truncated.nc"
+    p.write_bytes(raw[: len(raw) // 2])
+    cases["truncated"] = (str(p), "not a readable netCDF|truncated")
+    p = tmp_path / "text.nc"
+    p.write_text("hello")
+    cases["text"] = (str(p), "not a readable netCDF")
+    for name, edit, msg in (
+        ("schema", lambda nc: nc.setncattr("schema", "other"), "not a porosurrogate surrogate"),
+        ("version", lambda nc: nc.setncattr("schema_version", "x"), "schema_version"),
+        ("kind", lambda nc: nc.setncattr("kind", "rom"), "kind"),
+        ("nan", lambda nc: nc.variables["alpha"].__setitem__((0, 0), np.nan), "non-finite"),
+        ("alpha", lambda nc: nc.variables["alpha"].__setitem__((0, 0), 123.0), "weights .* do not match"),
+        ("factor", lambda nc: nc.variables["length_scale"].__setitem__((1, 0), 9.0), "factor .* does not match"),
+        ("outputs", lambda nc: nc.variables["train_outputs"].__setitem__((2, 3), 0.5), "do not match"),
+    ):
+        q = tmp_path / f"{name}.nc"
+        q.write_bytes(raw)
+        _edit(str(q), edit)
+        cases[name] = (str(q), msg)
+    for name, (path, msg) in cases.items():
+        with pytest.raises(ParameterError, match=msg):
+            Surrogate.load(path)
+    with pytest.raises(ParameterError, match="does not exist"):
+        Surrogate.load(str(tmp_path / "missing.nc"))
+
+
+class _Payload:
+    def __reduce__(self):
+        return (os.system, (f"touch {os.environ['PORO_SENTINEL']}",))
+
+
+def test_loading_never_unpickles(tmp_path, monkeypatch):
+    sentinel = tmp_path / "ran"
+    monkeypatch.setenv("PORO_SENTINEL", str(sentinel))
+    path = tmp_path / "evil.nc"
+    path.write_bytes(pickle.dumps(_Payload()))
+    with pytest.raises(ParameterError):
+        Surrogate.load(str(path))
+    assert main(["query", "--model", str(path), "--kappa", "1e-15", "--width", "3e-3", "--speed", "1"]) == 2
+    assert not sentinel.exists()
+
+
+# ----------------------------------------------------------------------------- shipped model + CLI
+def test_query_cli_json_and_batch(tmp_path, capsys):
+    assert main(["query", "--kappa", "1e-15", "--width", "3.5e-3", "--speed", "1", "--json", "-"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    pt = out["points"][0]
+    assert out["model"]["mesh_level"] == "coarse" and pt["extrapolation"] is False
+    assert set(pt["qoi"]) == set(REGRESSED) | set(DERIVED)
+    f = pt["qoi"]["fluid_load_fraction_bs"]
+    assert f["lower95"] < f["median"] < f["upper95"] and f["units"] == "1"
+    csv = tmp_path / "pts.csv"
+    csv.write_text("speed,kappa,width\n1,1e-15,3.5e-3\n2,1e-10,4e-3\n")
+    assert main(["query", "--points", str(csv), "--qoi", "total_load", "--json", "-"]) == 0
+    captured = capsys.readouterr()
+    pts = json.loads(captured.out)["points"]
+    assert [p["extrapolation"] for p in pts] == [False, True]
+    assert pts[0]["qoi"]["total_load"]["mean"] == pytest.approx(pt["qoi"]["total_load"]["mean"], rel=1e-12)
+    assert "warning" in captured.err and "outside the training box in kappa" in captured.err
+
+
+@pytest.mark.parametrize("argv", [
+    ["--kappa", "nan", "--width", "3.5e-3", "--speed", "1"],
+    ["--kappa", "1e-15", "--width", "-1", "--speed", "1"],
+    ["--kappa", "1e-15", "--width", "3.5e-3"],
+    ["--kappa", "1e-15", "--width", "3.5e-3", "--speed", "1", "--model", "/nonexistent/model.nc"],
+    ["--kappa", "1e-15", "--width", "3.5e-3", "--speed", "1", "--qoi", "nope"],
+])
+def test_query_cli_errors(argv, capsys):
+    assert main(["query", *argv]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("porosurrogate query: error:")
+
+
+def test_query_cli_bad_csv_row(tmp_path, capsys):
+    csv = tmp_path / "pts.csv"
+    csv.write_text("kappa,width,speed\n1e-15,3.5e-3,1\n1e-15,abc,1\n")
+    assert main(["query", "--points", str(csv)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "line 3" in err[0]
+
+
+def test_query_does_not_import_the_fem_stack():
+    code = ("import sys; from porosurrogate.cli import main; "
+            "main(['query', '--kappa', '1e-15', '--width', '3.5e-3', '--speed', '1', '--quiet']); "
+            "print(' '.join(sorted({m.split('.')[0] for m in sys.modules})))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    for heavy in ("sklearn", "xarray", "skfem", "numba", "dask", "scipy", "matplotlib"):
+        assert heavy not in out, heavy
+
+
+def test_map_cli(tmp_path, capsys):
+    png, nc = tmp_path / "map.png", tmp_path / "map.nc"
+    assert main(["map", "--x", "kappa", "--y", "speed", "--width", "4e-3", "--resolution", "30",
+                 "--out", str(png), "--nc", str(nc), "--json", "-"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert png.stat().st_size > 10_000 and summary["width"] == 4e-3
+    with xr.open_dataset(nc) as ds:
+        assert ds["fluid_load_fraction_bs_mean"].shape == (30, 30)
+        assert ds["kappa"].attrs["units"] == "m2" and ds["fluid_load_fraction_bs_lower95"].attrs["units"] == "1"
+        assert np.all(ds["fluid_load_fraction_bs_lower95"] <= ds["fluid_load_fraction_bs_upper95"])
+    for argv in (["--x", "width", "--y", "width"], ["--width", "4e-3"], ["--resolution", "1"],
+                 ["--qoi", "nope"], ["--speed", "-2"]):
+        assert main(["map", *argv, "--out", str(tmp_path / "bad.png")]) == 2
+        assert not (tmp_path / "bad.png").exists()
+
+
+def test_shipped_model_is_train_gp_of_the_shipped_dataset(tmp_path, capsys):
+    """The shipped model file is what ``train-gp`` writes from the shipped training set with
+    the default settings: same variables (to round-off) and the same metadata."""
+    out = tmp_path / "refit.nc"
+    assert main(["train-gp", "--dataset", TRAIN, "--out", str(out), "--quiet"]) == 0
+    with netCDF4.Dataset(DEFAULT_MODEL) as a, netCDF4.Dataset(out) as b:
+        skip = {"created", "package_version"}
+        assert {k: a.getncattr(k) for k in a.ncattrs() if k not in skip} == \
+               {k: b.getncattr(k) for k in b.ncattrs() if k not in skip}
+        assert set(a.variables) == set(b.variables)
+        for name in a.variables:
+            np.testing.assert_allclose(b.variables[name][...], a.variables[name][...], rtol=1e-6, atol=1e-9,
+                                       err_msg=name)
+    shipped, refit = Surrogate.load(DEFAULT_MODEL), Surrogate.load(str(out))
+    pts = (np.logspace(-16.5, -12.5, 9), np.linspace(2e-3, 7e-3, 9), np.logspace(-0.8, 0.8, 9))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        a, b = shipped.predict(*pts), refit.predict(*pts)
+    for q in shipped.qoi_names:
+        np.testing.assert_allclose(b[q]["mean"], a[q]["mean"], rtol=1e-6)
