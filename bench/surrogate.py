@@ -1,0 +1,184 @@
+"""Benchmark of the GP surrogate: speed (in-process and from the shell) and accuracy against
+plain baselines on the same test set, in one process.
+
+    python bench/surrogate.py [--train datasets/bearing_train.nc] [--test datasets/bearing_test.nc]
+
+Speed table: one single-point query (median of 200), a 100 x 100 map (median of 5), a fit on
+the training set (default settings), and `porosurrogate query` from the shell (median of 5
+wall times, with the time of `import numpy` in a fresh interpreter as the same-machine
+baseline).  Accuracy table: median / max relative error and 95 % coverage per QoI for
+
+- ours: the shipped settings (mobility features, per-QoI Matérn-5/2 ARD + white noise, log/logit outputs);
+- ours with (log10 kappa, w, log10 Omega) features instead of the mobility group;
+- ours with one kernel shared by all QoIs (multi-output) instead of one GP per QoI;
+- plain: scikit-learn's GaussianProcessRegressor() with its default kernel on raw SI inputs and outputs;
+- plain-iso: a fitted isotropic RBF + white noise, normalize_y, on unit-cube (log10 kappa, w, log10 Omega), raw outputs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import time
+import warnings
+
+import numpy as np
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+
+from porosurrogate.snapshots.store import open_dataset  # noqa: E402
+from porosurrogate.surrogate import REGRESSED, Surrogate  # noqa: E402
+from porosurrogate.surrogate import transforms as tf  # noqa: E402
+from porosurrogate.surrogate.maps import design_map  # noqa: E402
+from porosurrogate.validate import converged, predictions_at, qoi_errors  # noqa: E402
+
+KEY = ["fluid_load_bs", "solid_load_bs", "fluid_load_ls", "solid_load_ls", "total_load", "peak_pressure",
+       "fluid_load_fraction_bs", "fluid_load_fraction_ls", "peak_von_mises", "min_gap",
+       "fluid_solid_ratio_bs", "fluid_solid_ratio_ls"]
+
+
+class PlainGP:
+    """A baseline: one scikit-learn GPR per QoI on given features, raw outputs, mean ± 1.96 std."""
+
+    kind = "plain"
+
+    def __init__(self, make, features):
+        self.make, self.features_fn = make, features
+        self.qoi_names = list(REGRESSED) + ["fluid_solid_ratio_bs", "fluid_solid_ratio_ls"]
+
+    def fit(self, ds):
+        ok = converged(ds)
+        X = self.features_fn(*(ds[p].values[ok] for p in ("kappa", "width", "speed")))
+        self.models = {}
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            for q in self.qoi_names:
+                self.models[q] = self.make().fit(X, ds[q].values[ok])
+        return self
+
+    def predict(self, k, w, s):
+        X = self.features_fn(np.atleast_1d(k), np.atleast_1d(w), np.atleast_1d(s))
+        out = {}
+        for q, m in self.models.items():
+            mu, sd = m.predict(X, return_std=True)
+            out[q] = {"mean": mu, "lower95": mu - tf.Z95 * sd, "upper95": mu + tf.Z95 * sd}
+        return out
+
+
+class SharedKernelGP:
+    """Ours with one shared kernel for all QoIs (scikit-learn's multi-output GPR on the stacked,
+    standardised latent outputs): the alternative to one GP per QoI."""
+
+    kind = "shared"
+
+    def __init__(self, reference: Surrogate):
+        self.ref = reference
+        self.qoi_names = reference.qoi_names
+
+    def fit(self, ds):
+        from sklearn.gaussian_process import GaussianProcessRegressor
+        from sklearn.gaussian_process.kernels import ConstantKernel, Matern, WhiteKernel
+
+        ok = converged(ds)
+        Z = np.column_stack([tf.forward(self.ref.transforms_[q], ds[q].values[ok]) for q in REGRESSED])
+        kernel = (ConstantKernel(1.0, (1e-3, 1e3)) * Matern(np.full(3, 0.5), (1e-2, 1e2), nu=2.5)
+                  + WhiteKernel(1e-4, (1e-10, 1e-1)))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            self.gpr = GaussianProcessRegressor(kernel, normalize_y=True, n_restarts_optimizer=5,
+                                                random_state=0).fit(self.ref.X_, Z)
+        return self
+
+    def predict(self, k, w, s):
+        X = tf.features(k, w, s, self.ref.bounds_, self.ref.features)
+        mu, sd = self.gpr.predict(X, return_std=True)
+        out = {q: tf.predictive(self.ref.transforms_[q], mu[:, j], sd[:, j]) for j, q in enumerate(REGRESSED)}
+        for q, f in (("fluid_solid_ratio_bs", "fluid_load_fraction_bs"),
+                     ("fluid_solid_ratio_ls", "fluid_load_fraction_ls")):
+            j = list(REGRESSED).index(f)
+            out[q] = Surrogate._ratio(mu[:, j], sd[:, j], self.ref.transforms_[f])
+        return out
+
+
+def median_time(fn, repeat):
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times))
+
+
+def shell_time(argv, repeat=5):
+    return median_time(lambda: subprocess.run(argv, check=True, capture_output=True), repeat)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--train", default=os.path.join(ROOT, "datasets", "bearing_train.nc"))
+    ap.add_argument("--test", default=os.path.join(ROOT, "datasets", "bearing_test.nc"))
+    args = ap.parse_args()
+    train, test = open_dataset(args.train), open_dataset(args.test)
+
+    # ------------------------------------------------------------------ speed
+    fit_time = median_time(lambda: Surrogate().fit(train), 1)
+    model = Surrogate().fit(train)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        q1 = median_time(lambda: model.predict(1e-15, 3.5e-3, 1.0), 200)
+    map_t = median_time(lambda: design_map(model, "kappa", "width", "fluid_load_fraction_bs", resolution=100), 5)
+    exe = os.path.join(os.path.dirname(sys.executable), "porosurrogate")
+    numpy_t = shell_time([sys.executable, "-c", "import numpy"])
+    query_t = shell_time([exe, "query", "--kappa", "1e-15", "--width", "3.5e-3", "--speed", "1", "--quiet"])
+    print(f"speed ({len(model.X_)} training samples; same process / same machine)")
+    print(f"| {'measure':<44} | {'median':>10} | {'target':>8} |")
+    print(f"|{'-' * 46}|{'-' * 12}|{'-' * 10}|")
+    for name, t, target in (("one query, in process (all 12 QoIs)", q1, 2e-3),
+                            ("100 x 100 map, in process (2 QoIs + flags)", map_t, 1.0),
+                            ("fit on the training set (5 restarts, 10 GPs)", fit_time, 60.0),
+                            ("`porosurrogate query` from the shell", query_t, 1.5),
+                            ("`python -c 'import numpy'` (baseline)", numpy_t, float("nan"))):
+        print(f"| {name:<44} | {t:>9.4g}s | {target:>7.3g}s |")
+    print(f"shell query / numpy import = {query_t / numpy_t:.2f}")
+
+    # ------------------------------------------------------------------ accuracy
+    from sklearn.gaussian_process import GaussianProcessRegressor
+    from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
+
+    b = model.bounds_
+    raw = lambda k, w, s: np.column_stack([k, w, s])  # noqa: E731
+    unit = lambda k, w, s: tf.features(k, w, s, b, "log")  # noqa: E731
+    iso = lambda: GaussianProcessRegressor(ConstantKernel() * RBF(0.5) + WhiteKernel(1e-4), normalize_y=True,  # noqa
+                                           n_restarts_optimizer=5, random_state=0)
+    variants = {
+        "ours (mobility)": model,
+        "ours (log kappa)": Surrogate(features="log").fit(train),
+        "ours, one shared kernel": SharedKernelGP(model).fit(train),
+        "plain (sklearn defaults, raw)": PlainGP(GaussianProcessRegressor, raw).fit(train),
+        "plain-iso (RBF, unit cube)": PlainGP(iso, unit).fit(train),
+    }
+    idx = converged(test)
+    print(f"\naccuracy on {idx.size} converged test samples (median / max relative error, coverage95)")
+    header = "| QoI | " + " | ".join(variants) + " |"
+    print(header)
+    print("|" + "---|" * (len(variants) + 1))
+    results = {}
+    for name, m in variants.items():
+        pred = predictions_at(m, test, idx)
+        results[name], _ = qoi_errors(pred, test, idx, KEY)
+    for q in KEY:
+        cells = []
+        for name in variants:
+            e = results[name][q]
+            if "fraction" in q:
+                cells.append(f"{e['median_abs_error']:.3f} / {e['max_abs_error']:.3f} abs, {e['coverage95']:.2f}")
+            else:
+                cells.append(f"{e['median_rel_error']:.2%} / {e['max_rel_error']:.2%}, {e['coverage95']:.2f}")
+        print(f"| {q} | " + " | ".join(cells) + " |")
+
+
+if __name__ == "__main__":
+    main()
