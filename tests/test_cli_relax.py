@@ -47,7 +47,7 @@ def test_plot_and_json_files_written(tmp_path, capsys):
     assert main(["relax", "--mesh", "coarse", "--steps", "12", "--quiet", "--plot", str(png), "--json", str(js)]) == 0
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert json.loads(js.read_text())["test"] == "displacement"
-    assert list(tmp_path.iterdir()) == sorted(tmp_path.iterdir()) and len(list(tmp_path.iterdir())) == 2
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["fig.png", "out.json"]  # and no temporary files left
 
 
 def test_relax_sweep_reports_t90(tmp_path):
@@ -60,9 +60,65 @@ def test_relax_sweep_reports_t90(tmp_path):
     assert (tmp_path / "s.png").stat().st_size > 1000
 
 
-def test_help_lists_subcommands():
+def _help_subcommands(text: str) -> list[str]:
+    """The subcommand names listed by ``porosurrogate --help``: under the ``COMMAND`` heading, one
+    per line indented by four spaces (wrapped help text is indented further)."""
+    import re
+
+    section = text.split("\n  COMMAND\n", 1)[1].split("\n\n", 1)[0]
+    return re.findall(r"^ {4}([a-z][a-z0-9-]*)(?: |$)", section, re.M)
+
+
+def test_help_lists_every_registered_subcommand():
+    """Each module in cli.COMMANDS imports and its NAME is a subcommand of ``--help`` (exactly, not as
+    a substring: ``relax`` is also in ``relax-sweep``)."""
+    import importlib
+
+    from porosurrogate import cli
+
     out = run_cli("--help")
-    assert out.returncode == 0 and "relax" in out.stdout and "relax-sweep" in out.stdout
+    assert out.returncode == 0, out.stderr[-2000:]
+    listed = _help_subcommands(out.stdout)
+    names = [importlib.import_module(f"porosurrogate.commands.{m}").NAME for m in cli.COMMANDS]
+    assert sorted(listed) == sorted(names)
+    assert len(set(listed)) == len(listed)
+    for name in names:  # each one's own help works too
+        sub = run_cli(name, "--help")
+        assert sub.returncode == 0 and f"usage: porosurrogate {name}" in sub.stdout, (name, sub.stderr[-500:])
+
+
+def test_an_import_error_in_a_command_module_is_not_hidden(monkeypatch):
+    """A command module that fails to import (a missing dependency, a bug) stops the CLI with
+    that error instead of silently dropping the subcommand."""
+    import importlib
+
+    from porosurrogate import cli
+
+    real = importlib.import_module
+
+    def broken(name, package=None):
+        if name == ".commands.relax_sweep":
+            raise ImportError("cannot import name 'relaxation_sweep' from 'porosurrogate.fom.relaxation'")
+        if name == ".commands.generate":
+            raise ModuleNotFoundError("No module named 'netCDF4'", name="netCDF4")
+        return real(name, package)
+
+    monkeypatch.setattr(cli.importlib, "import_module", broken)
+    with pytest.raises(ImportError, match="relaxation_sweep"):
+        cli.build_parser()
+    monkeypatch.setattr(cli, "COMMANDS", [c for c in cli.COMMANDS if c != "relax_sweep"])
+    with pytest.raises(ModuleNotFoundError, match="netCDF4"):
+        cli.build_parser()
+
+
+def test_a_missing_command_module_is_an_error(monkeypatch):
+    """A registered command whose module does not exist is an error, not a silently absent
+    subcommand.  (Fails while cli._modules() tolerates missing modules.)"""
+    from porosurrogate import cli
+
+    monkeypatch.setattr(cli, "COMMANDS", [*cli.COMMANDS, "no_such_command"])
+    with pytest.raises(ModuleNotFoundError, match="no_such_command"):
+        cli.build_parser()
 
 
 def test_solver_failure_is_reported_on_stderr_with_status_1(monkeypatch, capsys):
