@@ -15,7 +15,7 @@ HELP = "errors and 95 % coverage of a surrogate or reduced model on a test datas
 def add_arguments(p):
     add_model_option(p)
     p.add_argument("--dataset", required=True, metavar="TEST.nc", help="campaign dataset with the FOM answers")
-    p.add_argument("--plot", metavar="PATH", help="write a parity plot (PNG): FOM against model, 95 % bars")
+    p.add_argument("--plot", metavar="PATH", help="write a parity plot (PNG): FOM against model, 95 %% bars")
     p.add_argument("--fom", action="store_true",
                    help="reduced models: also re-solve the full model at every test point (cold and seeded)")
     p.add_argument("--json", metavar="PATH", help="write the report as JSON (SI units); '-' for standard output")
