@@ -1,8 +1,11 @@
 """Campaign runner: executor equivalence, failures, resume after SIGKILL, run-folder hygiene.
 
 The model is the cheap confined-compression FOM (a real solve: the load-relaxation of
-a cube of the bearing material), so every test runs real Newton iterations in seconds."""
+a cube of the bearing material), so every test runs real Newton iterations in seconds.
+Where seeding matters (executors, resume, cold retry) it is ``seed_path_model.SeedPathModel``:
+the cube plus a memory of the chain's seeds, so that a wrong seed changes a QoI at order one."""
 
+import math
 import os
 import signal
 import subprocess
@@ -15,28 +18,77 @@ import pytest
 
 from porosurrogate.params import ParameterError
 from porosurrogate.snapshots import campaign, store
-from porosurrogate.snapshots.design import Design, sobol
+from porosurrogate.snapshots.design import Design, chains, sobol
 from porosurrogate.snapshots.models import ConfinedCompressionModel
+from seed_path_model import SeedPathModel, expected_memory, register
 
 MODEL = ConfinedCompressionModel(mesh="coarse", steps=3)
+PATH = SeedPathModel(mesh="coarse", steps=3)
 QOIS = list(ConfinedCompressionModel.QOIS)
 
+# Each QoI with its own relative tolerance and its own absolute floor, in its own units.  The
+# cube's Newton iterations stop at 1e-10 of the 10 kPa load (measured: a cold and a seeded solve
+# of one sample differ by at most 1.3e-10 relative, 1.1e-7 Pa, 2.2e-14 m, 1e-11 in the
+# fraction); the floors are 1e-9 of the load for stresses and pressures, 1e-9 for the fraction
+# and 1e-15 m (1e-11 of the smallest settlement) for the settlement.  The memory and the seed's
+# kappa are exact functions of the seeds.
+TOL = {
+    "settlement": (1e-8, 1e-15),
+    "bottom_pressure": (1e-8, 1e-5),
+    "top_solid_stress": (1e-8, 1e-5),
+    "bottom_solid_stress": (1e-8, 1e-5),
+    "fluid_load_fraction_bottom": (1e-8, 1e-9),
+    "undrained_pressure": (1e-8, 1e-5),
+    "memory": (1e-14, 0.0),
+    "seed_kappa": (0.0, 0.0),
+}
 
-def _qois(ds):
-    return np.column_stack([ds[q].values for q in QOIS])
+
+@pytest.fixture(scope="module", autouse=True)
+def _seed_path_registered():
+    """store.combine finds the seed-path model's QoI units through the model registry."""
+    with pytest.MonkeyPatch.context() as mp:
+        register(mp)
+        yield
 
 
-def _assert_same(a, b, rtol=1e-8):
-    np.testing.assert_array_equal(a["status"].values, b["status"].values)
-    # solver tolerance: Newton stops at rtol 1e-10 of the load; values near zero get an absolute floor
-    np.testing.assert_allclose(_qois(a), _qois(b), rtol=rtol, atol=1e-9 * np.abs(_qois(b)).max())
+def _assert_same(a, b, rtol=None):
+    """Same status, chains and seeds, and every QoI within its own tolerance (``rtol`` overrides
+    the relative ones)."""
+    for v in ("status", "chain", "seeded_from"):
+        np.testing.assert_array_equal(a[v].values, b[v].values, err_msg=v)
+    names = store.qoi_names(b)
+    assert store.qoi_names(a) == names
+    for q in names:
+        r, floor = TOL[q]
+        np.testing.assert_allclose(a[q].values, b[q].values, rtol=r if rtol is None else min(r, rtol), atol=floor,
+                                   err_msg=q)
+
+
+def _expected_seeds(design, chain_length, fails=lambda seed, i: False, cold_retry=True):
+    """seeded_from and status the runner must record, walking each chain by hand: a sample is
+    seeded by the last converged one of its chain; ``fails(seed, i)`` says whether the seeded
+    solve of i fails (then a cold retry, or status failed)."""
+    n = len(design)
+    seeded, status = np.full(n, -1), np.zeros(n, int)
+    for ch in chains(design, chain_length):
+        seed = None
+        for i in ch:
+            if seed is not None and fails(seed, i):
+                if not cold_retry:
+                    seeded[i], status[i] = seed, 1
+                    continue
+            elif seed is not None:
+                seeded[i] = seed
+            seed = i
+    return seeded, status
 
 
 @pytest.fixture(scope="module")
 def serial(tmp_path_factory):
     d = tmp_path_factory.mktemp("serial")
     design = sobol(10, seed=7)
-    rep = campaign.run_campaign(design, MODEL, str(d / "run"), executor="serial", progress=False, chain_length=3)
+    rep = campaign.run_campaign(design, PATH, str(d / "run"), executor="serial", progress=False, chain_length=3)
     return design, rep, store.combine(str(d / "run"), str(d / "serial.nc"))
 
 
@@ -45,11 +97,17 @@ def test_serial_campaign_completes(serial):
     assert rep.ok == 10 and rep.failed == 0 and rep.solved_now == 10
     assert (ds["status"].values == 0).all() and (ds["newton_iterations"].values > 0).all()
     # chains of 3 step kappa down and each sample but a chain's first was seeded by its predecessor
-    for c in range(int(ds["chain"].max()) + 1):
+    assert int(ds["chain"].max()) + 1 == 4
+    for c in range(4):
         idx = np.flatnonzero(ds["chain"].values == c)
         order = idx[np.argsort(-ds["kappa"].values[idx])]
         assert ds["seeded_from"].values[order[0]] == -1
         np.testing.assert_array_equal(ds["seeded_from"].values[order[1:]], order[:-1])
+    # ... and was handed that predecessor's state and parameters
+    np.testing.assert_array_equal(ds["memory"].values, expected_memory(design.kappa, ds["seeded_from"].values))
+    seeded = ds["seeded_from"].values >= 0
+    np.testing.assert_array_equal(ds["seed_kappa"].values[seeded], design.kappa[ds["seeded_from"].values[seeded]])
+    assert (ds["seed_kappa"].values[~seeded] == 0).all()
     # physics sanity of the model: at t_end the solid carries what the fluid does not
     frac = ds["fluid_load_fraction_bottom"].values
     assert ((frac > -1e-6) & (frac < 1)).all()
@@ -57,9 +115,9 @@ def test_serial_campaign_completes(serial):
 
 def test_pool_and_dask_equal_serial(serial, tmp_path):
     design, _, ref = serial
-    pool = campaign.run_campaign(design, MODEL, str(tmp_path / "pool"), executor="pool", workers=2,
+    pool = campaign.run_campaign(design, PATH, str(tmp_path / "pool"), executor="pool", workers=2,
                                  progress=False, chain_length=3)
-    dask = campaign.run_campaign(design, MODEL, str(tmp_path / "dask"), executor="dask", workers=2,
+    dask = campaign.run_campaign(design, PATH, str(tmp_path / "dask"), executor="dask", workers=2,
                                  progress=False, chain_length=3)
     assert pool.ok == dask.ok == 10
     _assert_same(store.combine(str(tmp_path / "pool")), ref)
@@ -67,18 +125,25 @@ def test_pool_and_dask_equal_serial(serial, tmp_path):
 
 
 def test_failed_sample_is_recorded_and_the_chain_goes_on(tmp_path):
-    # sample 1 has an impossible permeability; it sits between two good ones of the same chain
-    design = Design(kappa=[1e-13, -1.0, 1e-15, 1e-14], width=[3e-3, 3e-3, 3e-3, 4e-3], speed=[1, 1, 1, 2])
-    rep = campaign.run_campaign(design, MODEL, str(tmp_path / "run"), executor="serial", progress=False)
+    # sample 1 has an impossible speed; by kappa it is second of the one chain [0, 1, 3, 2]
+    design = Design(kappa=[1e-13, 3e-14, 1e-15, 1e-14], width=[3e-3, 3e-3, 3e-3, 4e-3], speed=[1, -1.0, 1, 2])
+    assert chains(design, 6) == [[0, 1, 3, 2]]
+    rep = campaign.run_campaign(design, PATH, str(tmp_path / "run"), executor="serial", progress=False)
     assert rep.ok == 3 and rep.failed == 1
     ds = store.combine(str(tmp_path / "run"), str(tmp_path / "f.nc"))
     np.testing.assert_array_equal(ds["status"].values, [0, 1, 0, 0])
     msg = str(ds["message"].values[1])
-    assert msg.startswith("ParameterError: kappa = -1") and "allowed" in msg
+    assert msg.startswith("ParameterError: speed = -1") and "allowed" in msg
+    assert msg.endswith("(cold retry; the seeded attempt: ParameterError: speed = -1 is out of range: "
+                        "allowed (0, inf) rad/s)"), msg
     assert np.isnan(ds["settlement"].values[1]) and np.isnan(ds["u"].values[1]).all()
     assert np.isfinite(ds["u"].values[[0, 2, 3]]).all()
-    # the sample after the failure is seeded from the last converged state, not the failed one
-    assert ds["seeded_from"].values[1] != 1 and ds["seeded_from"].values[2] in (0, 3)
+    # the failed sample's last attempt was the cold retry (-1); the one after it is seeded by the last
+    # converged state (0), not by 1
+    np.testing.assert_array_equal(ds["seeded_from"].values, [-1, -1, 3, 0])
+    ok = [0, 2, 3]
+    np.testing.assert_array_equal(ds["memory"].values[ok], expected_memory(design.kappa, [-1, 0, 3, 0])[ok])
+    np.testing.assert_array_equal(ds["seed_kappa"].values[ok], [0.0, 1e-14, 1e-13])
 
 
 def test_run_dir_guards(serial, tmp_path):
@@ -92,15 +157,28 @@ def test_run_dir_guards(serial, tmp_path):
     with pytest.raises(ParameterError, match="different campaign \\(model"):
         campaign.run_campaign(design, ConfinedCompressionModel(steps=4), run, executor="serial",
                               progress=False, resume=True)
+    with pytest.raises(ParameterError, match="different campaign \\(fields = True, this one False\\)"):
+        campaign.run_campaign(design, MODEL, run, executor="serial", progress=False, resume=True, fields=False)
+    with pytest.raises(ParameterError, match="different campaign \\(chain_length = 6, this one 2\\)"):
+        campaign.run_campaign(design, MODEL, run, executor="serial", progress=False, resume=True, chain_length=2)
+    before = {p: os.path.getmtime(p) for p in store.finished_samples(run).values()}
     rep = campaign.run_campaign(design, MODEL, run, executor="serial", progress=False, resume=True)
     assert rep.solved_now == 0 and rep.ok == 4
+    assert {p: os.path.getmtime(p) for p in store.finished_samples(run).values()} == before  # nothing rewritten
+    # sample files without campaign.json: not a run folder to write into
+    os.remove(os.path.join(run, store.CAMPAIGN_FILE))
+    with pytest.raises(ParameterError, match="has sample files but no campaign.json"):
+        campaign.run_campaign(design, MODEL, run, executor="serial", progress=False)
+    with pytest.raises(ParameterError, match="has no readable campaign.json"):
+        store.combine(run)
 
 
 def test_resume_cleans_partial_and_corrupt_files(tmp_path):
     design = sobol(6, seed=3)
     run = str(tmp_path / "run")
-    campaign.run_campaign(design, MODEL, run, executor="serial", progress=False)
+    campaign.run_campaign(design, PATH, run, executor="serial", progress=False)
     ref = store.combine(run)
+    assert (ref["seeded_from"].values[[2, 4]] >= 0).all()  # both re-solved samples need their seeds
     files = store.finished_samples(run)
     # a temporary file as a kill during a write leaves it, and a truncated record (disk fault)
     with open(os.path.join(run, "samples", ".tmp-sample-abc.npz"), "wb") as fh:
@@ -108,7 +186,7 @@ def test_resume_cleans_partial_and_corrupt_files(tmp_path):
     with open(files[2], "r+b") as fh:
         fh.truncate(100)
     os.remove(files[4])
-    rep = campaign.run_campaign(design, MODEL, run, executor="serial", progress=False, resume=True)
+    rep = campaign.run_campaign(design, PATH, run, executor="serial", progress=False, resume=True)
     assert rep.solved_now == 2 and rep.ok == 6
     assert sorted(os.listdir(os.path.join(run, "samples"))) == sorted(os.path.basename(p) for p in files.values())
     _assert_same(store.combine(run), ref, rtol=1e-10)
@@ -116,28 +194,33 @@ def test_resume_cleans_partial_and_corrupt_files(tmp_path):
 
 KILL_SCRIPT = textwrap.dedent("""
     import sys
+    sys.path.insert(0, sys.argv[2])
     from porosurrogate.snapshots import campaign
     from porosurrogate.snapshots.design import sobol
-    from porosurrogate.snapshots.models import ConfinedCompressionModel
-    campaign.run_campaign(sobol(16, seed=9), ConfinedCompressionModel(mesh="coarse", steps=12), sys.argv[1],
+    from seed_path_model import SeedPathModel
+    campaign.run_campaign(sobol(16, seed=9), SeedPathModel(mesh="coarse", steps=12), sys.argv[1],
                           executor="pool", workers=2, chain_length=4, progress=False)
 """)
 
 
 def test_sigkill_then_resume_gives_every_sample_once(tmp_path):
     run = str(tmp_path / "run")
-    proc = subprocess.Popen([sys.executable, "-c", KILL_SCRIPT, run], start_new_session=True,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    proc = subprocess.Popen([sys.executable, "-c", KILL_SCRIPT, run, os.path.dirname(__file__)],
+                            start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     deadline = time.time() + 120
     while time.time() < deadline and len(store.finished_samples(run)) < 3 and proc.poll() is None:
         time.sleep(0.05)
     os.killpg(proc.pid, signal.SIGKILL)  # the runner and its pool workers, mid-campaign
     proc.wait()
-    done = len(store.finished_samples(run))
+    finished = store.finished_samples(run)
+    done = len(finished)
     assert 3 <= done < 16, f"kill landed outside the campaign ({done} samples; {proc.stderr.read()[-500:]})"
-    for path in store.finished_samples(run).values():  # what was written is complete
+    for path in finished.values():  # what was written is complete
         store.read_sample(path)
-    model = ConfinedCompressionModel(mesh="coarse", steps=12)
+    # the kill cut a chain: the resume must seed its next sample from a stored record
+    cut = [ch for ch in chains(sobol(16, seed=9), 4) if 0 < len(set(ch) & set(finished)) < len(ch)]
+    assert cut and all(ch[0] in finished for ch in cut)
+    model = SeedPathModel(mesh="coarse", steps=12)
     rep = campaign.run_campaign(sobol(16, seed=9), model, run, executor="serial", progress=False, chain_length=4,
                                 resume=True)
     assert rep.ok == 16 and rep.solved_now == 16 - done
@@ -147,7 +230,10 @@ def test_sigkill_then_resume_gives_every_sample_once(tmp_path):
     fresh = campaign.run_campaign(sobol(16, seed=9), model, str(tmp_path / "fresh"), executor="serial",
                                   progress=False, chain_length=4)
     assert fresh.ok == 16
-    _assert_same(resumed, store.combine(str(tmp_path / "fresh")), rtol=1e-10)
+    uninterrupted = store.combine(str(tmp_path / "fresh"))
+    # the same seeds (seeded_from, seed_kappa, memory) and the same numbers as the uninterrupted run
+    _assert_same(resumed, uninterrupted, rtol=1e-10)
+    assert (uninterrupted["seeded_from"].values >= 0).sum() == 12
 
 
 def test_cli_generate_resume_and_errors(tmp_path, capsys):
@@ -211,43 +297,49 @@ def test_dead_worker_is_reported_and_resume_completes(tmp_path):
     assert rep.ok == 4
 
 
-class _SeededSolvesFail(ConfinedCompressionModel):
-    """The cube model, but any solve started from a neighbour raises (as a far neighbour can
-    make the bearing's Newton iteration diverge); cold solves are the real model."""
-
-    def solve(self, point, initial=None):
-        if initial is not None:
-            from porosurrogate.fom.newton import ConvergenceError
-
-            raise ConvergenceError("continuation step 1 (from the neighbour): diverged", [1.0])
-        return super().solve(point, initial)
-
-
 def test_failed_seeded_solve_is_retried_cold_and_retry_failed(serial, tmp_path):
+    """Seeded solves from a neighbour with over 100 times the sample's kappa fail (3 of the 6
+    seeded samples of this design); each is retried cold, and the next sample of its chain is
+    seeded by the retried state.  Without the cold retry they fail; --resume --retry-failed
+    then re-solves exactly those and gives what the run with cold retries gave."""
     design, _, ref = serial
-    model = _SeededSolvesFail(mesh="coarse", steps=3)
-    rep = campaign.run_campaign(design, model, str(tmp_path / "cold"), executor="serial", chain_length=3,
-                                progress=False)
+    model = SeedPathModel(mesh="coarse", steps=3, far=100.0)
+
+    def far(seed, i):
+        return design.kappa[seed] > 100.0 * design.kappa[i]
+
+    seeds, status = _expected_seeds(design, 3, far)
+    retried = np.array([i for ch in chains(design, 3) for s, i in zip(ch, ch[1:]) if far(s, i)])
+    assert retried.size == 3 and (seeds >= 0).sum() == 3  # some seeded solves fail, some do not
+    run_cold = str(tmp_path / "cold")
+    rep = campaign.run_campaign(design, model, run_cold, executor="serial", chain_length=3, progress=False)
     assert rep.ok == 10
-    ds = store.combine(str(tmp_path / "cold"))
-    assert (ds["seeded_from"].values == -1).all()
-    _assert_same(ds, ref)  # a cold start and a seeded start converge to the same solution
-    # without the cold retry the seeded samples fail; --resume --retry-failed then re-solves only those
+    cold = store.combine(run_cold)
+    np.testing.assert_array_equal(cold["seeded_from"].values, seeds)
+    np.testing.assert_array_equal(cold["memory"].values, expected_memory(design.kappa, seeds))
+    assert (cold["seed_kappa"].values[retried] == 0).all()
+    for q in QOIS:  # a cold start and a seeded start converge to the same solution
+        np.testing.assert_allclose(cold[q].values, ref[q].values, rtol=TOL[q][0], atol=TOL[q][1], err_msg=q)
+    # without the cold retry the far-seeded samples fail; --resume --retry-failed then re-solves only those
     run = str(tmp_path / "nocold")
     rep = campaign.run_campaign(design, model, run, executor="serial", chain_length=3, progress=False,
                                 cold_retry=False)
-    n_first = len(design.kappa) - rep.failed
-    assert rep.failed == 10 - len(store.combine(run)["chain"].to_series().unique())
+    assert rep.failed == 3
     first = store.combine(run)
-    failed = first["status"].values == 1
-    assert all(str(m).startswith("ConvergenceError: continuation step 1") for m in first["message"].values[failed])
-    assert (first["seeded_from"].values[failed] >= 0).all() and (first["seeded_from"].values[~failed] == -1).all()
+    seeds_nc, status_nc = _expected_seeds(design, 3, far, cold_retry=False)
+    np.testing.assert_array_equal(first["status"].values, status_nc)
+    np.testing.assert_array_equal(np.flatnonzero(status_nc), np.sort(retried))
+    np.testing.assert_array_equal(first["seeded_from"].values, seeds_nc)
+    assert all(str(m).startswith("ConvergenceError: continuation step 1 (from the neighbour")
+               for m in first["message"].values[retried])
     with pytest.raises(ParameterError, match="--retry-failed needs --resume"):
         campaign.run_campaign(design, model, run, executor="serial", chain_length=3, retry_failed=True)
+    kept = {i: os.path.getmtime(p) for i, p in store.finished_samples(run).items() if i not in retried}
     rep = campaign.run_campaign(design, model, run, executor="serial", chain_length=3, progress=False,
                                 resume=True, retry_failed=True)
-    assert rep.ok == 10 and rep.solved_now == 10 - n_first
-    _assert_same(store.combine(run), ref)
+    assert rep.ok == 10 and rep.solved_now == 3
+    assert {i: os.path.getmtime(p) for i, p in store.finished_samples(run).items() if i not in retried} == kept
+    _assert_same(store.combine(run), cold)
 
 
 def test_sample_timeout_is_recorded_and_the_chain_goes_on(tmp_path):
