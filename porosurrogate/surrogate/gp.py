@@ -38,6 +38,15 @@ PARAMETERS = ("kappa", "width", "speed")
 PARAMETER_UNITS = {"kappa": "m2", "width": "m", "speed": "rad/s"}
 
 
+def make_kernel():
+    """c · Matérn-5/2(ℓ₁, ℓ₂, ℓ₃) + σ²_n with the bounds of docs/surrogate.md (initial ℓ = 0.5)."""
+    from sklearn.gaussian_process.kernels import ConstantKernel, Matern, WhiteKernel
+
+    return (ConstantKernel(1.0, (1e-3, 1e3))
+            * Matern(length_scale=np.full(3, 0.5), length_scale_bounds=(1e-2, 1e2), nu=2.5)
+            + WhiteKernel(1e-4, (1e-10, 1e-1)))
+
+
 class ExtrapolationWarning(UserWarning):
     """A query outside the training box or nearest to a failed training sample."""
 
@@ -71,7 +80,6 @@ class Surrogate:
     def fit(self, dataset) -> "Surrogate":
         """Fit every QoI on the converged samples (``status == 0``) of a campaign dataset."""
         from sklearn.gaussian_process import GaussianProcessRegressor
-        from sklearn.gaussian_process.kernels import ConstantKernel, Matern, WhiteKernel
         from tqdm import tqdm
 
         if self.features not in tf.FEATURES:
@@ -103,23 +111,15 @@ class Surrogate:
             if not np.all(np.isfinite(y)):
                 raise ParameterError(f"dataset QoI {q} has non-finite values at converged samples")
             kind = tf.choose_transform(y, REGRESSED[q])
-            kernel = (ConstantKernel(1.0, (1e-3, 1e3))
-                      * Matern(length_scale=np.full(3, 0.5), length_scale_bounds=(1e-2, 1e2), nu=2.5)
-                      + WhiteKernel(1e-4, (1e-10, 1e-1)))
-            gpr = GaussianProcessRegressor(kernel, alpha=1e-10, normalize_y=True,
+            gpr = GaussianProcessRegressor(make_kernel(), alpha=1e-10, normalize_y=True,
                                            n_restarts_optimizer=int(self.restarts), random_state=self.seed + i)
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")  # bound-hitting ConvergenceWarnings: the bounds are deliberate
                 gpr.fit(self.X_, tf.forward(kind, y))
-            k = gpr.kernel_
             self.train_outputs_[q] = y
             self.transforms_[q] = kind
             self.log_marginal_likelihood_[q] = float(gpr.log_marginal_likelihood_value_)
-            self.posteriors_[q] = Posterior(
-                X=self.X_, constant=float(k.k1.k1.constant_value), length_scale=np.asarray(k.k1.k2.length_scale, float),
-                noise=float(k.k2.noise_level), z_mean=float(np.ravel(gpr._y_train_mean)[0]),
-                z_std=float(np.ravel(gpr._y_train_std)[0]), alpha=np.asarray(gpr.alpha_, float).ravel(),
-                L=np.asarray(gpr.L_, float))
+            self.posteriors_[q] = Posterior.from_sklearn(gpr, self.X_)
         return self
 
     # ------------------------------------------------------------------ predict
@@ -188,15 +188,20 @@ class Surrogate:
             lo, hi = self.bounds_[name]
             for i in np.flatnonzero((a < lo * (1 - 1e-9)) | (a > hi * (1 + 1e-9))):
                 why[i].append(f"outside the training box in {name} [{lo:.4g}, {hi:.4g}] {PARAMETER_UNITS[name]}")
-        if self.failed_inputs_["kappa"].size:
+        converged, failed = self._design_points()
+        if failed["kappa"].size:
             q = tf.features(k, w, s, self.bounds_, "log")
-            ok = tf.features(*(self.train_inputs_[p] for p in PARAMETERS), self.bounds_, "log")
-            bad = tf.features(*(self.failed_inputs_[p] for p in PARAMETERS), self.bounds_, "log")
+            ok = tf.features(*(converged[p] for p in PARAMETERS), self.bounds_, "log")
+            bad = tf.features(*(failed[p] for p in PARAMETERS), self.bounds_, "log")
             d_ok = ((q[:, None, :] - ok[None]) ** 2).sum(-1).min(1)
             d_bad = ((q[:, None, :] - bad[None]) ** 2).sum(-1).min(1)
             for i in np.flatnonzero(d_bad < d_ok):
                 why[i].append("nearest to a failed training sample")
         return ["; ".join(r) for r in why]
+
+    def _design_points(self) -> tuple[dict, dict]:
+        """Inputs of the converged and of the failed training samples."""
+        return self.train_inputs_, self.failed_inputs_
 
     def extrapolation(self, kappa, width, speed) -> np.ndarray:
         """Boolean per point: True where ``extrapolation_reasons`` gives a reason."""

@@ -44,6 +44,15 @@ class Posterior:
     alpha: np.ndarray         # (n,)
     L: np.ndarray             # (n, n) lower Cholesky factor
 
+    @classmethod
+    def from_sklearn(cls, gpr, X: np.ndarray) -> "Posterior":
+        """The state of a fitted ``GaussianProcessRegressor`` with kernel ``gp.make_kernel()``."""
+        k = gpr.kernel_
+        return cls(X=X, constant=float(k.k1.k1.constant_value), length_scale=np.asarray(k.k1.k2.length_scale, float),
+                   noise=float(k.k2.noise_level), z_mean=float(np.ravel(gpr._y_train_mean)[0]),
+                   z_std=float(np.ravel(gpr._y_train_std)[0]), alpha=np.asarray(gpr.alpha_, float).ravel(),
+                   L=np.asarray(gpr.L_, float))
+
     def __post_init__(self):
         self._Linv = np.linalg.solve(self.L, np.eye(len(self.L)))
 
