@@ -189,7 +189,8 @@ def grid(n, bounds: dict | None = None) -> Design:
     counts = (n, n, n) if np.isscalar(n) else tuple(n)
     if len(counts) != 3:
         raise ParameterError(f"grid n = {n!r} must be one integer or three (kappa, width, speed)")
-    axes = [np.linspace(0.0, 1.0, _check_n(c)) if c > 1 else np.array([0.5]) for c in counts]
+    counts = [_check_n(c) for c in counts]  # every axis, also one asked for with 0 or fewer points
+    axes = [np.linspace(0.0, 1.0, c) if c > 1 else np.array([0.5]) for c in counts]
     mesh = np.meshgrid(*axes, indexing="ij")
     u = np.column_stack([m.ravel() for m in mesh])
     return Design(**from_unit(u, b), kind="grid", seed=None, bounds=b)

@@ -358,8 +358,8 @@ def open_dataset(path: str):
             f"{ds.attrs.get('schema')!r}, expected {SCHEMA!r}")
     raw = ds.attrs.get("schema_version")
     try:
-        version = int(raw)
-    except (TypeError, ValueError):
+        version = int(raw) if float(raw) == int(raw) else None  # 1 or 1.0, not 1.5 (int() would truncate it)
+    except (TypeError, ValueError, OverflowError):
         version = None
     if version != SCHEMA_VERSION:
         shown = raw.item() if isinstance(raw, np.generic) else raw
