@@ -102,6 +102,12 @@ def test_dataset_command_errors_are_one_line(tmp_path, capsys):
     assert "\n" not in err and "not a readable netCDF file" in err
 
 
+# VTK's quadratic tetrahedron (vtkQuadraticTetra): vertices 0-3 with 0, 1, 2 counter-clockwise seen
+# from 3, then the mid-edge nodes of (0,1), (1,2), (2,0), (0,3), (1,3), (2,3) -- from the VTK
+# documentation, not from the module under test
+VTK_TETRA10_EDGES = ((0, 1), (1, 2), (2, 0), (0, 3), (1, 3), (2, 3))
+
+
 def test_export_vtu(dataset, tmp_path, capsys):
     import meshio
 
@@ -111,18 +117,44 @@ def test_export_vtu(dataset, tmp_path, capsys):
     m = meshio.read(out)
     ds = store.open_dataset(path)
     cells = m.cells_dict["tetra10"]
-    # physical coordinates: the unit cube scaled by the width (3 mm) of sample 1
-    np.testing.assert_allclose(m.points.max(axis=0), 3e-3, rtol=1e-12)
-    # VTK order: node 4 + j is the midpoint of the VTK edge j of every cell
-    for j, (a, b) in enumerate(store._VTK_EDGES):
-        np.testing.assert_allclose(m.points[cells[:, 4 + j]], 0.5 * (m.points[cells[:, a]] + m.points[cells[:, b]]),
-                                   atol=1e-15)
+    ref_cells = ds["mesh_cells"].values
+    # physical coordinates: the unit-cube reference nodes scaled by the width (3 mm) of sample 1
+    np.testing.assert_allclose(m.points, 3e-3 * ds["mesh_nodes"].values, rtol=1e-15, atol=0)
+    # the same cells, each with the same vertices and the same six edge nodes as the reference mesh
+    assert cells.shape == ref_cells.shape
+    np.testing.assert_array_equal(np.sort(cells[:, :4], axis=1), np.sort(ref_cells[:, :4], axis=1))
+    np.testing.assert_array_equal(np.sort(cells[:, 4:], axis=1), np.sort(ref_cells[:, 4:], axis=1))
+    # VTK order, checked geometrically: node 4 + j at the midpoint of VTK edge j, positive volumes
+    x = m.points
+    for j, (a, b) in enumerate(VTK_TETRA10_EDGES):
+        np.testing.assert_allclose(x[cells[:, 4 + j]], 0.5 * (x[cells[:, a]] + x[cells[:, b]]), rtol=0, atol=1e-15)
+    e1, e2, e3 = (x[cells[:, k]] - x[cells[:, 0]] for k in (1, 2, 3))
+    volume = np.einsum("ei,ei->e", np.cross(e1, e2), e3) / 6.0
+    assert (volume > 0).all()
+    np.testing.assert_allclose(volume.sum(), 3e-3 ** 3, rtol=1e-12)  # the cube, covered once
     np.testing.assert_array_equal(m.point_data["displacement"], ds["u"].values[1])
     nv = ds.sizes["vertex"]
-    np.testing.assert_array_equal(m.point_data["pore_pressure"][:nv], ds["p"].values[1])
+    pv = ds["p"].values[1]
+    pp = m.point_data["pore_pressure"]
+    np.testing.assert_array_equal(pp[:nv], pv)
+    for a, b in VTK_TETRA10_EDGES:  # P1 pressure at the edge nodes: the mean of the edge's end vertices
+        j = VTK_TETRA10_EDGES.index((a, b))
+        np.testing.assert_allclose(pp[cells[:, 4 + j]], 0.5 * (pv[cells[:, a]] + pv[cells[:, b]]), rtol=1e-14)
     assert main(["dataset", "export", path, "--sample", "2", "--vtu", out]) == 2  # the failed sample
     assert main(["dataset", "export", path, "--sample", "9", "--vtu", out]) == 2
     assert "allowed 0 .. 3" in capsys.readouterr().err
+
+
+def test_vtk_order_of_a_single_tetrahedron():
+    """A hand-made P2 tetrahedron in scikit-fem's edge order (0,1), (1,2), (0,2), (0,3), (1,3), (2,3),
+    negatively oriented: VTK's order swaps vertices 1 and 2 and lists the edge nodes accordingly."""
+    X = np.array([[0, 0, 0], [0, 1, 0], [1, 0, 0], [0, 0, 1]], float)  # (1-0) x (2-0) . (3-0) = -1
+    edges_skfem = [(0, 1), (1, 2), (0, 2), (0, 3), (1, 3), (2, 3)]
+    nodes = np.vstack([X, [0.5 * (X[a] + X[b]) for a, b in edges_skfem]])
+    cells = np.arange(10)[None, :]
+    vtk = store.vtk_tetra10(nodes, cells)[0]
+    # by hand: vertices 0, 2, 1, 3; edges (0,2)->6, (2,1)->5, (1,0)->4, (0,3)->7, (2,3)->9, (1,3)->8
+    np.testing.assert_array_equal(vtk, [0, 2, 1, 3, 6, 5, 4, 7, 9, 8])
 
 
 DATASETS = os.path.join(os.path.dirname(__file__), "..", "datasets")

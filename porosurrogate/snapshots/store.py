@@ -404,13 +404,19 @@ _VTK_EDGES = ((0, 1), (1, 2), (0, 2), (0, 3), (1, 3), (2, 3))
 
 
 def vtk_tetra10(nodes: np.ndarray, cells: np.ndarray) -> np.ndarray:
-    """Reorder P2 tetrahedra to VTK's node order by matching each edge node to its edge midpoint."""
+    """Reorder P2 tetrahedra to VTK's node order: vertices 0, 1, 2 counter-clockwise seen from
+    vertex 3 (positive volume; vertices 1 and 2 swapped where the source cell is the other way),
+    then each edge node matched to its edge midpoint."""
     out = np.empty_like(cells)
     out[:, :4] = cells[:, :4]
+    x = nodes[cells[:, :4]]  # (E, 4, 3)
+    volume = np.einsum("ei,ei->e", np.cross(x[:, 1] - x[:, 0], x[:, 2] - x[:, 0]), x[:, 3] - x[:, 0])
+    flip = volume < 0
+    out[flip, 1], out[flip, 2] = cells[flip, 2], cells[flip, 1]
     edge_nodes = cells[:, 4:]  # (E, 6) in the source order
     xe = nodes[edge_nodes]  # (E, 6, 3)
     for j, (a, b) in enumerate(_VTK_EDGES):
-        mid = 0.5 * (nodes[cells[:, a]] + nodes[cells[:, b]])
+        mid = 0.5 * (nodes[out[:, a]] + nodes[out[:, b]])
         k = np.argmin(np.linalg.norm(xe - mid[:, None, :], axis=2), axis=1)
         out[:, 4 + j] = edge_nodes[np.arange(len(cells)), k]
     return out
