@@ -1,10 +1,11 @@
 """Newton's method (fom.newton): plain and modified (chord steps on the last factorisation)."""
 
 import numpy as np
+import pytest
 import scipy.sparse as sp
 
-from porosurrogate.fom.linsolve import make_solver
-from porosurrogate.fom.newton import newton
+from porosurrogate.fom.linsolve import available_solvers, make_solver
+from porosurrogate.fom.newton import ConvergenceError, newton
 
 
 class CubicProblem:
@@ -72,3 +73,67 @@ def test_chord_steps_that_raise_the_residual_are_rejected():
     assert stale.uphill > 0  # chord steps were tried
     assert np.allclose(x, x_plain, rtol=0, atol=1e-10 * np.abs(x_plain).max())
     assert st.iterations == st.factorizations == st_plain.iterations
+
+
+# ---- failures (and the accepted round-off floor) on real small problems -----------------------
+class ScalarProblem:
+    """One free unknown: r(x) = f(x), tangent f'(x) (both from the formulas, evaluated as numpy does)."""
+
+    def __init__(self, f, df):
+        self.f, self.df, self.free = f, df, np.array([0])
+
+    def evaluate(self, x, want_matrix=True):
+        with np.errstate(all="ignore"):
+            r = np.array([self.f(x[0])], float)
+            A = sp.csr_matrix(np.array([[self.df(x[0])]], float)) if want_matrix else None
+        return r, A
+
+
+def test_max_iterations_is_a_convergence_error_with_the_history():
+    prob = CubicProblem(c=20.0)
+    with pytest.raises(ConvergenceError, match="cubic: Newton did not converge in 2 iterations") as err:
+        newton(prob, np.zeros(60), make_solver("superlu"), rtol=1e-12, max_iter=2, label="cubic")
+    h = err.value.history
+    assert len(h) == 3 and h[2] < h[1] < h[0]  # it was converging, just not in 2 iterations
+    _, st = newton(prob, np.zeros(60), make_solver("superlu"), rtol=1e-12)
+    assert st.iterations > 2
+
+
+def test_non_finite_residual_at_the_initial_guess():
+    prob = ScalarProblem(lambda x: np.log(x) - 1.0, lambda x: 1.0 / x)  # log of a negative number: nan
+    with pytest.raises(ConvergenceError, match="log: residual is not finite at the initial guess"):
+        newton(prob, np.array([-1.0]), make_solver("superlu"), label="log")
+    x, _ = newton(prob, np.array([1.0]), make_solver("superlu"), rtol=1e-12, atol=0)
+    assert x[0] == pytest.approx(np.e, rel=1e-12)  # the same problem from a good start
+
+
+@pytest.mark.skipif("pardiso" not in available_solvers(), reason="MKL PARDISO is not installed")
+def test_non_finite_linear_solve():
+    """|x| - 1 written as sqrt(x^2) - 1: at the kink x = 0 the residual is finite, the tangent
+    x / sqrt(x^2) is 0/0 = nan, and so is PARDISO's correction.  (SuperLU refuses the nan pivot
+    with RuntimeError("Factor is exactly singular") instead, which newton does not translate.)"""
+    prob = ScalarProblem(lambda x: np.sqrt(x * x) - 1.0, lambda x: x / np.sqrt(x * x))
+    with pytest.raises(ConvergenceError, match="kink: linear solve produced non-finite values"):
+        newton(prob, np.array([0.0]), make_solver("pardiso"), label="kink")
+    x, _ = newton(prob, np.array([0.3]), make_solver("pardiso"), rtol=1e-12, atol=0)
+    assert x[0] == pytest.approx(1.0, rel=1e-12)
+
+
+def test_line_search_failure_where_no_root_exists():
+    """x^2 + 1 has no real root: the damped iteration creeps to the merit's minimum at x = 0,
+    where no step along the Newton direction lowers |r| and the line search gives up."""
+    prob = ScalarProblem(lambda x: x * x + 1.0, lambda x: 2.0 * x)
+    with pytest.raises(ConvergenceError, match=r"no root: line search failed after 8 halvings \(residual 1.0"):
+        newton(prob, np.array([3.0]), make_solver("superlu"), label="no root")
+
+
+def test_round_off_floor_is_accepted_below_the_stagnation_level():
+    """x^2 + 1e-8: the merit cannot go below 1e-8; that floor is under stagnation * r_ref (1e-6 of
+    the initial 1) and is accepted, a floor above it is a line-search failure."""
+    prob = ScalarProblem(lambda x: x * x + 1e-8, lambda x: 2.0 * x)
+    x, st = newton(prob, np.array([1.0]), make_solver("superlu"), rtol=1e-12, atol=0, stagnation=1e-6)
+    r = prob.evaluate(x, want_matrix=False)[0][0]
+    assert 1e-8 <= r < 1e-6 * (1.0 + 1e-8) and abs(x[0]) < 1e-3
+    assert st.history[-1] == pytest.approx(r) and st.history[-1] > 1e-12  # stopped above the tolerance
+    with pytest.raises(ConvergenceError, match="line search failed"):
+        newton(prob, np.array([1.0]), make_solver("superlu"), rtol=1e-12, atol=0, stagnation=1e-9)
