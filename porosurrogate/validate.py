@@ -43,12 +43,12 @@ def model_kind(path: str) -> str:
         raise ParameterError(f"{path} is not a readable netCDF file ({type(exc).__name__})") from None
 
 
-def load_model(path: str, kinds=("gp", "rom")):
+def load_model(path: str, kinds=("gp", "gp-mf", "rom")):
     """Load a surrogate or reduced model file, dispatching on its ``kind``."""
     kind = model_kind(path)
     if kind not in kinds:
         raise ParameterError(f"{path} has model kind {kind!r}: expected one of {', '.join(kinds)}")
-    if kind == "gp":
+    if kind in ("gp", "gp-mf"):
         from .surrogate.io import load_surrogate
 
         return load_surrogate(path)

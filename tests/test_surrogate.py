@@ -319,3 +319,46 @@ def test_shipped_model_is_train_gp_of_the_shipped_dataset(tmp_path, capsys):
         a, b = shipped.predict(*pts), refit.predict(*pts)
     for q in shipped.qoi_names:
         np.testing.assert_allclose(b[q]["mean"], a[q]["mean"], rtol=1e-6)
+
+
+# ----------------------------------------------------------------------------- multi-fidelity
+def _two_level(n_low=64, n_high=12):
+    low = synthetic_dataset(n=n_low, seed=3)
+    high = synthetic_dataset(n=n_high, seed=11)
+    # the cheap level: the truth distorted smoothly (a discretisation error of a few per cent)
+    for q in REGRESSED:
+        v = low[q].values
+        a = (np.log10(low.kappa.values) + 17) / 5
+        low[q].values = v * (1.0 + 0.06 * np.cos(2 * a)) if np.all(v > 0) and "fraction" not in q else \
+            v + 0.03 * np.cos(2 * a) * np.std(v)
+    low.attrs["mesh_level"], high.attrs["mesh_level"] = "cheap", "accurate"
+    return low, high
+
+
+def test_multifidelity_beats_either_level_alone(tmp_path):
+    from porosurrogate.surrogate import MultiFidelitySurrogate
+
+    low, high = _two_level()
+    mf = MultiFidelitySurrogate(restarts=0).fit(low, high)
+    lo_only = mf.low_  # the low level alone: the same fit
+    hi_only = Surrogate(restarts=0).fit(high)
+    rng = np.random.default_rng(5)
+    k, w, s = 10 ** rng.uniform(-17, -12, 200), rng.uniform(1.5e-3, 8e-3, 200), 10 ** rng.uniform(-1, 1, 200)
+    y = truth(k, w, s)
+    err = {}
+    for name, m in (("mf", mf), ("low", lo_only), ("high", hi_only)):
+        p = m.predict(k, w, s, ["total_load", "peak_pressure", "fluid_load_bs"])
+        err[name] = np.mean([np.median(np.abs(p[q]["mean"] - y[q]) / y[q]) for q in p])
+    assert err["mf"] < 0.5 * err["high"] and err["mf"] < err["low"], err
+    assert mf.mesh_level_ == "accurate" and mf.low_mesh_level_ == "cheap"
+    path = str(tmp_path / "mf.nc")
+    mf.save(path)
+    back = Surrogate.load(path)
+    assert back.kind == "gp-mf" and back.rho_ == pytest.approx(mf.rho_)
+    a, b = mf.predict(k[:9], w[:9], s[:9]), back.predict(k[:9], w[:9], s[:9])
+    for q in a:
+        np.testing.assert_allclose(b[q]["upper95"], a[q]["upper95"], rtol=1e-12)
+    with netCDF4.Dataset(path, "a") as nc:
+        nc["high"]["rho"][0] = 2.5
+    with pytest.raises(ParameterError, match="group high"):
+        Surrogate.load(path)

@@ -54,7 +54,8 @@ def check_point(kappa, width, speed):
 
 
 def _table(model, path, points, answer) -> str:
-    lines = [f"{path}: GP surrogate ({model.mesh_level_} mesh, {len(model.X_)} training samples)"]
+    lines = [f"{path}: {model.kind} surrogate, answers calibrated to the {model.mesh_level_} mesh "
+             f"({len(model.X_)} training samples at that level)"]
     for pt in points:
         lines.append(f"kappa = {pt['kappa']:.4g} m^2, width = {pt['width']:.4g} m, speed = {pt['speed']:.4g} rad/s"
                      + ("   [EXTRAPOLATION]" if pt["extrapolation"] else ""))

@@ -12,7 +12,11 @@ HELP = "fit the Gaussian-process surrogate of the bearing QoIs on a snapshot dat
 
 
 def add_arguments(p):
-    p.add_argument("--dataset", required=True, metavar="TRAIN.nc", help="campaign dataset (porosurrogate generate)")
+    p.add_argument("--dataset", required=True, nargs="+", metavar="TRAIN.nc",
+                   help="campaign dataset(s) of one mesh level (porosurrogate generate); several are merged")
+    p.add_argument("--high-fidelity", nargs="+", metavar="HIGH.nc",
+                   help="dataset(s) of a finer mesh level: fit the multi-fidelity (co-kriging) model, whose "
+                        "answers are calibrated to that level")
     p.add_argument("--out", required=True, metavar="MODEL.nc", help="model file to write (netCDF)")
     p.add_argument("--features", default="mobility", choices=["mobility", "log"],
                    help="inputs: mobility = (log10 kappa/Omega, w, log10 Omega), log = (log10 kappa, w, "
@@ -25,29 +29,40 @@ def add_arguments(p):
 
 def run(args) -> int:
     from ..snapshots.store import open_dataset
-    from ..surrogate import Surrogate
+    from ..surrogate import MultiFidelitySurrogate, Surrogate
+    from ..surrogate.gp import merge
 
     if not args.out.endswith(".nc"):
         raise ParameterError(f"--out {args.out!r} must end in .nc (the model is a netCDF file)")
     if args.restarts < 0:
         raise ParameterError(f"--restarts {args.restarts} is out of range: allowed >= 0")
-    ds = open_dataset(args.dataset)
+    ds = merge([open_dataset(p) for p in args.dataset])
+    settings = dict(features=args.features, restarts=args.restarts, seed=args.seed, verbose=not args.quiet)
     t0 = time.perf_counter()
-    model = Surrogate(features=args.features, restarts=args.restarts, seed=args.seed,
-                      verbose=not args.quiet).fit(ds)
+    if args.high_fidelity:
+        high = merge([open_dataset(p) for p in args.high_fidelity])
+        model = MultiFidelitySurrogate(**settings).fit(ds, high)
+    else:
+        model = Surrogate(**settings).fit(ds)
     fit_time = time.perf_counter() - t0
     model.save(args.out)
     summary = {
-        "model": model.kind, "out": args.out, "dataset": args.dataset, "mesh_level": model.mesh_level_,
+        "model": model.kind, "out": args.out, "dataset": args.dataset, "high_fidelity": args.high_fidelity,
+        "mesh_level": model.mesh_level_,
         "n_train": int(len(model.X_)), "n_failed": int(model.failed_inputs_["kappa"].size),
         "features": model.features, "fit_time": fit_time, "transforms": model.transforms_,
         "length_scale": {q: p.length_scale.tolist() for q, p in model.posteriors_.items()},
         "noise": {q: p.noise for q, p in model.posteriors_.items()},
         "log_marginal_likelihood": model.log_marginal_likelihood_,
     }
+    if args.high_fidelity:
+        summary["rho"] = model.rho_
+        summary["low_mesh_level"] = model.low_mesh_level_
     if args.json:
         write_json(args.json, summary)
-    report(args, f"{args.out}: GP surrogate of {len(model.qoi_names)} QoIs on {summary['n_train']} converged "
-                 f"samples ({summary['n_failed']} failed) of {args.dataset}, {model.mesh_level_} mesh, "
-                 f"features {model.features}, fitted in {fit_time:.1f} s")
+    level = (f"{model.low_mesh_level_} + {model.mesh_level_} mesh (calibrated to {model.mesh_level_})"
+             if args.high_fidelity else f"{model.mesh_level_} mesh")
+    report(args, f"{args.out}: {model.kind} surrogate of {len(model.qoi_names)} QoIs on {summary['n_train']} "
+                 f"converged samples ({summary['n_failed']} failed), {level}, features {model.features}, "
+                 f"fitted in {fit_time:.1f} s")
     return 0

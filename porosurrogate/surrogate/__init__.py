@@ -1,4 +1,5 @@
-"""Gaussian-process surrogate of the bearing QoIs (``gp``), its features and transforms, and its files.
+"""Gaussian-process surrogates of the bearing QoIs: one level (``Surrogate``) and two levels
+(``MultiFidelitySurrogate``, co-kriging), their features and transforms, files and maps.
 
 ``DEFAULT_MODEL`` is the shipped model file (trained on ``datasets/bearing_train.nc`` by
 ``porosurrogate train-gp``, datasets/README.md) that ``query``, ``map`` and ``validate``
@@ -7,7 +8,8 @@ use without ``--model``."""
 import os
 
 from .gp import DERIVED, REGRESSED, ExtrapolationWarning, Surrogate
+from .multifidelity import MultiFidelitySurrogate
 
 DEFAULT_MODEL = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "data", "bearing_gp.nc")
 
-__all__ = ["Surrogate", "ExtrapolationWarning", "REGRESSED", "DERIVED", "DEFAULT_MODEL"]
+__all__ = ["Surrogate", "MultiFidelitySurrogate", "ExtrapolationWarning", "REGRESSED", "DERIVED", "DEFAULT_MODEL"]

@@ -47,6 +47,29 @@ def make_kernel():
             + WhiteKernel(1e-4, (1e-10, 1e-1)))
 
 
+def merge(datasets: list):
+    """Several campaign datasets of one mesh level and FOM revision as one training set: the
+    parameters, status and QoIs concatenated over ``sample``, the design bounds their union."""
+    import xarray as xr
+
+    if len(datasets) == 1:
+        return datasets[0]
+    first = datasets[0].attrs
+    for key in ("mesh_level", "fom_source_sha256"):
+        values = {str(d.attrs.get(key)) for d in datasets}
+        if len(values) > 1:
+            raise ParameterError(f"training datasets differ in {key} ({', '.join(sorted(values))}): one model "
+                                 "learns one mesh level of one FOM revision (use --high-fidelity for a second level)")
+    keep = ["status", *(q for q in REGRESSED if all(q in d.variables for d in datasets))]
+    parts = [d[keep].reset_coords(list(PARAMETERS)).drop_vars("sample", errors="ignore") for d in datasets]
+    merged = xr.concat(parts, dim="sample").set_coords(list(PARAMETERS))
+    merged.attrs = dict(first)
+    for p in PARAMETERS:
+        bounds = np.array([np.ravel(d.attrs[f"bounds_{p}"]) for d in datasets])
+        merged.attrs[f"bounds_{p}"] = np.array([bounds[:, 0].min(), bounds[:, 1].max()])
+    return merged
+
+
 class ExtrapolationWarning(UserWarning):
     """A query outside the training box or nearest to a failed training sample."""
 

@@ -1,7 +1,9 @@
 """Surrogate model files: netCDF-4 written and read with netCDF4 alone (data, never pickle).
 
-Schema ``porosurrogate.surrogate`` version 1, global attribute ``kind = "gp"``.
-Dimensions ``qoi`` (regressed QoIs), ``train``, ``train2`` (= train), ``feature`` (3),
+Schema ``porosurrogate.surrogate`` version 1.  The global attribute ``kind`` is ``"gp"`` (one
+GP per QoI, stored in the root group) or ``"gp-mf"`` (multi-fidelity: the low level's GPs in
+group ``low``, the residual GPs δ with their ``rho`` (qoi) in group ``high``, each group laid
+out as a ``gp`` root).  Dimensions ``qoi`` (regressed QoIs), ``train``, ``train2`` (= train), ``feature`` (3),
 ``failed``.  Variables: ``train_kappa``/``train_width``/``train_speed`` (train; SI),
 ``failed_kappa``/... (failed), ``train_outputs`` (qoi, train; SI, untransformed),
 ``constant``, ``noise``, ``z_mean``, ``z_std``, ``log_marginal_likelihood`` (qoi),
@@ -27,68 +29,151 @@ from .posterior import Posterior
 
 SCHEMA = "porosurrogate.surrogate"
 SCHEMA_VERSION = 1
-KIND = "gp"
+KINDS = ("gp", "gp-mf")
 _PER_QOI = ("constant", "noise", "z_mean", "z_std", "log_marginal_likelihood")
 
 
+def _gp_metadata(model) -> str:
+    from .gp import DERIVED
+
+    return json.dumps({
+        "qoi": list(model.posteriors_), "derived": DERIVED,
+        "transforms": model.transforms_, "units": model.units_,
+        "bounds": {k: list(v) for k, v in model.bounds_.items()},
+        "features": model.features, "restarts": int(model.restarts), "seed": int(model.seed),
+        "mesh_level": model.mesh_level_,
+        "kernel": "ConstantKernel * Matern(nu=2.5, anisotropic) + WhiteKernel; normalize_y; alpha=1e-10",
+    }, sort_keys=True)
+
+
+def _write_gp(g, model, extra=None) -> None:
+    """One level's GPs into the netCDF group (or root) ``g``; ``extra`` maps name -> per-QoI values."""
+    names = list(model.posteriors_)
+    n, nf = len(model.X_), len(model.failed_inputs_["kappa"])
+    g.setncattr("metadata", _gp_metadata(model))
+    for dim, size in (("qoi", len(names)), ("train", n), ("train2", n), ("feature", 3), ("failed", nf)):
+        g.createDimension(dim, size)
+
+    def var(name, dims, data, units="1"):
+        v = g.createVariable(name, "f8", dims, zlib=True, complevel=4)
+        v.units = units
+        v[...] = data
+
+    for p in ("kappa", "width", "speed"):
+        unit = {"kappa": "m2", "width": "m", "speed": "rad/s"}[p]
+        var(f"train_{p}", ("train",), model.train_inputs_[p], unit)
+        var(f"failed_{p}", ("failed",), model.failed_inputs_[p], unit)
+    var("train_outputs", ("qoi", "train"), np.array([model.train_outputs_[q] for q in names]))
+    post = [model.posteriors_[q] for q in names]
+    for key in ("constant", "noise", "z_mean", "z_std"):
+        var(key, ("qoi",), [getattr(p, key) for p in post])
+    var("log_marginal_likelihood", ("qoi",), [model.log_marginal_likelihood_[q] for q in names])
+    var("length_scale", ("qoi", "feature"), np.array([p.length_scale for p in post]))
+    var("alpha", ("qoi", "train"), np.array([p.alpha for p in post]))
+    var("cholesky", ("qoi", "train", "train2"), np.array([p.L for p in post]))
+    for key, values in (extra or {}).items():
+        var(key, ("qoi",), [values[q] for q in names])
+
+
 def save_surrogate(model, path: str) -> None:
-    """Write a fitted ``Surrogate`` to ``path`` (temporary name, then rename)."""
+    """Write a fitted ``Surrogate`` or ``MultiFidelitySurrogate`` to ``path`` (temporary name, then rename)."""
     import netCDF4
 
     from .. import __version__
     from ..commands.common import atomic_write
-    from .gp import DERIVED
-
-    names = list(model.posteriors_)
-    n, nf = len(model.X_), len(model.failed_inputs_["kappa"])
-    meta = {
-        "qoi": names, "derived": DERIVED,
-        "transforms": model.transforms_, "units": model.units_,
-        "bounds": {k: list(v) for k, v in model.bounds_.items()},
-        "features": model.features, "restarts": int(model.restarts), "seed": int(model.seed),
-        "kernel": "ConstantKernel * Matern(nu=2.5, anisotropic) + WhiteKernel; normalize_y; alpha=1e-10",
-    }
 
     def write(tmp):
         with netCDF4.Dataset(tmp, "w", format="NETCDF4") as nc:
             nc.setncatts({
-                "schema": SCHEMA, "schema_version": np.int32(SCHEMA_VERSION), "kind": KIND,
+                "schema": SCHEMA, "schema_version": np.int32(SCHEMA_VERSION), "kind": model.kind,
                 "title": "porosurrogate Gaussian-process surrogate of the bearing QoIs",
                 "package_version": __version__, "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
                 "mesh_level": model.mesh_level_, "fom_source_sha256": model.fom_source_sha256_,
-                "metadata": json.dumps(meta, sort_keys=True),
             })
-            for dim, size in (("qoi", len(names)), ("train", n), ("train2", n), ("feature", 3), ("failed", nf)):
-                nc.createDimension(dim, size)
-
-            def var(name, dims, data, units="1"):
-                v = nc.createVariable(name, "f8", dims, zlib=True, complevel=4)
-                v.units = units
-                v[...] = data
-
-            for p in ("kappa", "width", "speed"):
-                unit = {"kappa": "m2", "width": "m", "speed": "rad/s"}[p]
-                var(f"train_{p}", ("train",), model.train_inputs_[p], unit)
-                var(f"failed_{p}", ("failed",), model.failed_inputs_[p], unit)
-            var("train_outputs", ("qoi", "train"), np.array([model.train_outputs_[q] for q in names]))
-            post = [model.posteriors_[q] for q in names]
-            var("constant", ("qoi",), [p.constant for p in post])
-            var("noise", ("qoi",), [p.noise for p in post])
-            var("z_mean", ("qoi",), [p.z_mean for p in post])
-            var("z_std", ("qoi",), [p.z_std for p in post])
-            var("log_marginal_likelihood", ("qoi",), [model.log_marginal_likelihood_[q] for q in names])
-            var("length_scale", ("qoi", "feature"), np.array([p.length_scale for p in post]))
-            var("alpha", ("qoi", "train"), np.array([p.alpha for p in post]))
-            var("cholesky", ("qoi", "train", "train2"), np.array([p.L for p in post]))
+            if model.kind == "gp":
+                _write_gp(nc, model)
+            else:
+                nc.setncattr("low_mesh_level", model.low_.mesh_level_)
+                nc.setncattr("low_fom_source_sha256", model.low_.fom_source_sha256_)
+                _write_gp(nc.createGroup("low"), model.low_)
+                _write_gp(nc.createGroup("high"), model, extra={"rho": model.rho_})
 
     atomic_write(path, write)
 
 
+def _read_gp(g, path: str, model, where: str = "", offset=None, extra=()):
+    """Fill ``model`` from the group ``g``; ``offset(q, X)`` is subtracted from the latent targets
+    before the weights are checked (the low level's contribution ρ m_lo for a residual GP)."""
+    from .gp import DERIVED, PARAMETERS, REGRESSED
+
+    try:
+        meta = json.loads(g.getncattr("metadata"))
+        names = list(meta["qoi"])
+        data = {k: np.asarray(v[...], float) for k, v in g.variables.items()}
+    except Exception as exc:
+        raise ParameterError(f"{path}{where} is truncated or corrupt ({type(exc).__name__}: {exc})") from None
+    if sorted(names) != sorted(REGRESSED) or dict(meta.get("derived", {})) != DERIVED:
+        raise ParameterError(f"{path}{where} regresses {names}: this porosurrogate expects {list(REGRESSED)}")
+    if meta.get("features") not in tf.FEATURES:
+        raise ParameterError(f"{path}{where}: features {meta.get('features')!r}, expected one of {tf.FEATURES}")
+    bad_tf = {q: t for q, t in meta.get("transforms", {}).items() if t not in tf.TRANSFORMS}
+    if bad_tf or set(meta.get("transforms", {})) != set(names):
+        raise ParameterError(f"{path}{where}: transforms {meta.get('transforms')!r} are not one of "
+                             f"{tf.TRANSFORMS} per QoI")
+    nq = len(names)
+    n = data.get("train_kappa", np.empty(0)).size
+    nf = data.get("failed_kappa", np.empty(0)).size
+    shapes = {f"train_{p}": (n,) for p in PARAMETERS} | {f"failed_{p}": (nf,) for p in PARAMETERS} | {
+        "train_outputs": (nq, n), "length_scale": (nq, 3), "alpha": (nq, n), "cholesky": (nq, n, n)
+    } | {k: (nq,) for k in _PER_QOI + tuple(extra)}
+    for k, shape in shapes.items():
+        if k not in data:
+            raise ParameterError(f"{path}{where} lacks variable {k!r}")
+        if data[k].shape != shape:
+            raise ParameterError(f"{path}{where}: variable {k} has shape {data[k].shape}, expected {shape}")
+        if not np.all(np.isfinite(data[k])):
+            raise ParameterError(f"{path}{where}: variable {k} holds non-finite values")
+    if n < 4:
+        raise ParameterError(f"{path}{where} holds {n} training points: at least 4 are needed")
+
+    model.features, model.restarts, model.seed = meta["features"], meta.get("restarts", 0), meta.get("seed", 0)
+    model.bounds_ = {p: tuple(float(x) for x in meta["bounds"][p]) for p in PARAMETERS}
+    model.train_inputs_ = {p: data[f"train_{p}"] for p in PARAMETERS}
+    model.failed_inputs_ = {p: data[f"failed_{p}"] for p in PARAMETERS}
+    model.X_ = tf.features(*(model.train_inputs_[p] for p in PARAMETERS), model.bounds_, model.features)
+    model.mesh_level_ = str(meta.get("mesh_level", "unknown"))
+    model.units_ = dict(meta["units"])
+    model.transforms_ = dict(meta["transforms"])
+    model.train_outputs_, model.posteriors_, model.log_marginal_likelihood_ = {}, {}, {}
+    for i, q in enumerate(names):
+        post = Posterior(X=model.X_, constant=data["constant"][i], length_scale=data["length_scale"][i],
+                         noise=data["noise"][i], z_mean=data["z_mean"][i], z_std=data["z_std"][i],
+                         alpha=data["alpha"][i], L=data["cholesky"][i])
+        y = data["train_outputs"][i]
+        target = tf.forward(model.transforms_[q], y)
+        if offset is not None:
+            target = target - offset(q, i, model.X_)
+        z = (target - post.z_mean) / post.z_std
+        if post.factor_error() > 1e-6 or not np.all(np.isfinite(z)):
+            raise ParameterError(f"{path}{where}: the stored factor of {q} does not match its training points and "
+                                 "hyperparameters (edited file?)")
+        resid = np.abs(post.L @ (post.L.T @ post.alpha) - z).max()
+        if resid > 1e-6 * max(1.0, np.abs(z).max()):
+            raise ParameterError(f"{path}{where}: the stored weights of {q} do not match its training outputs "
+                                 "(edited file?)")
+        model.posteriors_[q] = post
+        model.train_outputs_[q] = y
+        model.log_marginal_likelihood_[q] = float(data["log_marginal_likelihood"][i])
+    return {k: data[k] for k in extra}
+
+
 def load_surrogate(path: str):
-    """Read a surrogate file; a missing, foreign, truncated or edited file raises ParameterError."""
+    """Read a surrogate file (``gp`` or ``gp-mf``); a missing, foreign, truncated or edited file
+    raises ParameterError with one line."""
     import netCDF4
 
-    from .gp import DERIVED, PARAMETERS, REGRESSED, Surrogate
+    from .gp import Surrogate
+    from .multifidelity import MultiFidelitySurrogate
 
     if not os.path.isfile(path):
         raise ParameterError(f"model file {path!r} does not exist")
@@ -108,60 +193,29 @@ def load_surrogate(path: str):
         if version != SCHEMA_VERSION:
             raise ParameterError(f"{path} has schema_version = {attrs.get('schema_version')!r}: this porosurrogate "
                                  f"reads version {SCHEMA_VERSION}")
-        if attrs.get("kind") != KIND:
-            raise ParameterError(f"{path} has kind = {attrs.get('kind')!r}, expected {KIND!r}")
-        try:
-            meta = json.loads(attrs["metadata"])
-            names = list(meta["qoi"])
-            data = {k: np.asarray(v[...], float) for k, v in nc.variables.items()}
-        except Exception as exc:
-            raise ParameterError(f"{path} is truncated or corrupt ({type(exc).__name__}: {exc})") from None
-    if sorted(names) != sorted(REGRESSED) or dict(meta.get("derived", {})) != DERIVED:
-        raise ParameterError(f"{path} regresses {names}: this porosurrogate expects {list(REGRESSED)}")
-    if meta.get("features") not in tf.FEATURES:
-        raise ParameterError(f"{path}: features {meta.get('features')!r}, expected one of {tf.FEATURES}")
-    bad_tf = {q: t for q, t in meta.get("transforms", {}).items() if t not in tf.TRANSFORMS}
-    if bad_tf or set(meta.get("transforms", {})) != set(names):
-        raise ParameterError(f"{path}: transforms {meta.get('transforms')!r} are not one of {tf.TRANSFORMS} per QoI")
-    nq = len(names)
-    n = data.get("train_kappa", np.empty(0)).size
-    nf = data.get("failed_kappa", np.empty(0)).size
-    shapes = {f"train_{p}": (n,) for p in PARAMETERS} | {f"failed_{p}": (nf,) for p in PARAMETERS} | {
-        "train_outputs": (nq, n), "length_scale": (nq, 3), "alpha": (nq, n), "cholesky": (nq, n, n)
-    } | {k: (nq,) for k in _PER_QOI}
-    for k, shape in shapes.items():
-        if k not in data:
-            raise ParameterError(f"{path} lacks variable {k!r}")
-        if data[k].shape != shape:
-            raise ParameterError(f"{path}: variable {k} has shape {data[k].shape}, expected {shape}")
-        if not np.all(np.isfinite(data[k])):
-            raise ParameterError(f"{path}: variable {k} holds non-finite values")
-    if n < 4:
-        raise ParameterError(f"{path} holds {n} training points: at least 4 are needed")
+        kind = attrs.get("kind")
+        if kind not in KINDS:
+            raise ParameterError(f"{path} has kind = {kind!r}, expected one of {', '.join(KINDS)}")
+        if kind == "gp":
+            model = Surrogate()
+            _read_gp(nc, path, model)
+        else:
+            if set(nc.groups) != {"low", "high"}:
+                raise ParameterError(f"{path} (kind gp-mf) must hold the groups low and high, found "
+                                     f"{sorted(nc.groups)}")
+            low = Surrogate()
+            _read_gp(nc["low"], path, low, where=" (group low)")
+            model = MultiFidelitySurrogate()
+            model.low_ = low
+            rho = {}
 
-    model = Surrogate(features=meta["features"], restarts=meta.get("restarts", 0), seed=meta.get("seed", 0))
-    model.bounds_ = {p: tuple(float(x) for x in meta["bounds"][p]) for p in PARAMETERS}
-    model.train_inputs_ = {p: data[f"train_{p}"] for p in PARAMETERS}
-    model.failed_inputs_ = {p: data[f"failed_{p}"] for p in PARAMETERS}
-    model.X_ = tf.features(*(model.train_inputs_[p] for p in PARAMETERS), model.bounds_, model.features)
-    model.mesh_level_ = str(attrs.get("mesh_level", "unknown"))
+            def offset(q, i, X):
+                rho[q] = float(nc["high"]["rho"][i]) if "rho" in nc["high"].variables else np.nan
+                return rho[q] * low.posteriors_[q].predict(X)[0]
+
+            _read_gp(nc["high"], path, model, where=" (group high)", offset=offset, extra=("rho",))
+            model.rho_ = rho
+            model.low_mesh_level_ = low.mesh_level_
+    model.mesh_level_ = str(attrs.get("mesh_level", model.mesh_level_))
     model.fom_source_sha256_ = str(attrs.get("fom_source_sha256", "unrecorded"))
-    model.units_ = dict(meta["units"])
-    model.transforms_ = dict(meta["transforms"])
-    model.train_outputs_, model.posteriors_, model.log_marginal_likelihood_ = {}, {}, {}
-    for i, q in enumerate(names):
-        post = Posterior(X=model.X_, constant=data["constant"][i], length_scale=data["length_scale"][i],
-                         noise=data["noise"][i], z_mean=data["z_mean"][i], z_std=data["z_std"][i],
-                         alpha=data["alpha"][i], L=data["cholesky"][i])
-        y = data["train_outputs"][i]
-        z = (tf.forward(model.transforms_[q], y) - post.z_mean) / post.z_std
-        if post.factor_error() > 1e-6 or not np.all(np.isfinite(z)):
-            raise ParameterError(f"{path}: the stored factor of {q} does not match its training points and "
-                                 "hyperparameters (edited file?)")
-        resid = np.abs(post.L @ (post.L.T @ post.alpha) - z).max()
-        if resid > 1e-6 * max(1.0, np.abs(z).max()):
-            raise ParameterError(f"{path}: the stored weights of {q} do not match its training outputs (edited file?)")
-        model.posteriors_[q] = post
-        model.train_outputs_[q] = y
-        model.log_marginal_likelihood_[q] = float(data["log_marginal_likelihood"][i])
     return model
