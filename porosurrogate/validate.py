@@ -1,7 +1,8 @@
 """One validation path for every model against full-order snapshots, and model files by kind.
 
-A model is anything with ``kind`` ("gp", "gp-mf", "rom"), ``qoi_names`` and
-``predict(kappa, width, speed) -> {qoi: {"mean", ["lower95", "upper95"]}}``; a model may add
+A model is anything with ``kind`` ("gp", "gp-mf", "rom") and
+``predict(kappa, width, speed) -> {qoi: {"mean", ["lower95", "upper95"]}}`` (the QoIs it
+answers that the dataset also holds are scored); a model may add
 kind-specific figures through ``validation_extras(dataset, indices, rel_errors, fom=...)``.
 :func:`validate` predicts at the converged samples (``status == 0``) of a campaign dataset
 and returns one JSON shape (DESIGN.md §8)::
@@ -117,9 +118,9 @@ def validate(model, dataset, dataset_path: str = "", fom: bool = False) -> tuple
     idx = converged(dataset)
     if idx.size == 0:
         raise ParameterError(f"dataset {dataset_path!r} has no converged samples to validate on")
-    names = [q for q in model.qoi_names if q in dataset.variables]
     query_time = single_point_time(model, dataset, idx[: min(idx.size, 16)])
     pred = predictions_at(model, dataset, idx)
+    names = [q for q in pred if q in dataset.variables]
     summary, rel = qoi_errors(pred, dataset, idx, names)
     out = {"model": model.kind, "n_test": int(idx.size), "dataset": dataset_path,
            "mesh_level": str(dataset.attrs.get("mesh_level", "unknown")), "qoi": summary, "query_time": query_time}
