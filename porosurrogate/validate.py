@@ -74,7 +74,8 @@ def predictions_at(model, dataset, indices) -> dict:
 
 
 def single_point_time(model, dataset, indices, repeat: int = 3) -> float:
-    """Median wall time [s] of a single-point ``predict`` call over the points ``indices``."""
+    """Median wall time [s] of a single-point ``predict`` call over the points ``indices``
+    (each point ``repeat`` times when a call takes under 10 ms, else once)."""
     import warnings
 
     times = []
@@ -82,10 +83,12 @@ def single_point_time(model, dataset, indices, repeat: int = 3) -> float:
         warnings.simplefilter("ignore")
         for i in indices:
             args = [float(dataset[p].values[i]) for p in ("kappa", "width", "speed")]
-            for _ in range(repeat):
+            for r in range(repeat):
                 t0 = time.perf_counter()
                 model.predict(*args)
                 times.append(time.perf_counter() - t0)
+                if times[-1] > 0.01:
+                    break
     return float(np.median(times))
 
 
