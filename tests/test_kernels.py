@@ -80,3 +80,26 @@ def test_direct_solvers_agree_with_superlu(space, name):
         sols.append(s.solve(b) * 2.0)
     assert np.linalg.norm(sols[0] - sols[1]) <= 1e-8 * np.linalg.norm(sols[1])
     assert np.linalg.norm(A @ sols[0] - b) <= 1e-8 * np.linalg.norm(b)
+
+
+@pytest.mark.parametrize("advect", [False, True])
+def test_compiled_kernels_equal_their_python_source(space, advect, monkeypatch):
+    """numba's compiled kernels (parallel, cached) give what their Python source gives on a few
+    elements, residual and tangent; this also runs the source lines under the coverage tracer."""
+    rng = np.random.default_rng(5)
+    t = _term(space, advect, rng)
+    x = np.concatenate([0.02 * rng.standard_normal(space.n_u), 0.3 * rng.standard_normal(space.n_p)])
+    sel = np.array([0, 3, 7])
+    w = np.array([1.0, 0.5, 2.0])
+    R, K = t.local(x, elements=sel, weights=w)
+    Rv, _ = t.local(x, elements=sel, weights=w, want_matrix=False)
+    J = t.jacobian_determinant(x, elements=sel)
+    monkeypatch.setattr(kernels, "biot_cell_kernel", kernels.biot_cell_kernel.py_func)
+    monkeypatch.setattr(kernels, "cell_jacobian_determinant", kernels.cell_jacobian_determinant.py_func)
+    R2, K2 = t.local(x, elements=sel, weights=w)
+    Rv2, _ = t.local(x, elements=sel, weights=w, want_matrix=False)
+    np.testing.assert_allclose(R2, R, rtol=1e-11, atol=1e-13 * np.abs(R).max())
+    np.testing.assert_allclose(K2, K, rtol=1e-11, atol=1e-13 * np.abs(K).max())
+    np.testing.assert_allclose(Rv2, Rv, rtol=1e-11, atol=1e-13 * np.abs(R).max())
+    np.testing.assert_allclose(t.jacobian_determinant(x, elements=sel), J, rtol=1e-14)
+    assert np.abs(R).max() > 0 and np.abs(K).max() > 0

@@ -200,3 +200,50 @@ def test_bearing_reference_mesh_matches_the_solver_numbering():
     np.testing.assert_allclose(mapped, fom.space.nodes2_coordinates() * fom.scales.length, rtol=0, atol=1e-15)
     np.testing.assert_array_equal(ref["cells"], fom.space.basis_u.element_dofs.T)
     assert ref["n_vertices"] == fom.space.n_p
+
+
+def test_qoi_metadata_location_rule():
+    from porosurrogate.snapshots.models import BEARING_QOIS, metadata_for
+
+    assert metadata_for("peak_pressure", BEARING_QOIS) == ("Pa", "peak pore pressure")
+    assert metadata_for("peak_pressure_theta", BEARING_QOIS) == ("rad", "angular position of the peak pore pressure")
+    assert metadata_for("min_pressure_z", BEARING_QOIS) == ("m", "axial position of the minimum pore pressure")
+    assert metadata_for("peak_von_mises_at_r", BEARING_QOIS) == (
+        "m", "radial position of the peak von Mises stress of the solid (Cauchy, effective)")
+    for bad in ("creep", "peak_pressure_w", "creep_theta", "creep_at_x"):
+        with pytest.raises(KeyError):
+            metadata_for(bad, BEARING_QOIS)
+
+
+def test_reference_mesh_from_a_mesh_a_tuple_or_a_dict():
+    """normalise_mesh numbers the P2 nodes of a scikit-fem mesh (or its (points, tets)) as the
+    solver's MixedSpace does; a dict passes through with its own entries kept."""
+    from porosurrogate.fom.mesh import cube_mesh
+    from porosurrogate.fom.space import MixedSpace
+    from porosurrogate.snapshots.models import normalise_mesh
+
+    mesh = cube_mesh("coarse")
+    want = normalise_mesh(MixedSpace(mesh, intorder=2), "x = X", "1")
+    for ref in (mesh, (mesh.p.T, mesh.t.T)):
+        got = normalise_mesh(ref, "x = X", "1")
+        np.testing.assert_allclose(got["nodes"], want["nodes"], rtol=0, atol=1e-15)
+        np.testing.assert_array_equal(got["cells"], want["cells"])
+        assert got["n_vertices"] == want["n_vertices"] == mesh.p.shape[1]
+        np.testing.assert_array_equal(got["nodes"][: mesh.p.shape[1]], mesh.p.T)
+    d = normalise_mesh({"nodes": want["nodes"], "cells": want["cells"], "n_vertices": 8, "units": "m"}, "map", "1")
+    assert d["units"] == "m" and d["coordinate_map"] == "map"
+    with pytest.raises(TypeError, match="cannot read a reference mesh from int"):
+        normalise_mesh(3, "map", "1")
+
+
+def test_unknown_model_and_bad_model_options():
+    from porosurrogate.snapshots.models import make_model
+
+    with pytest.raises(ParameterError, match="model = 'cylinder' is unknown: allowed bearing, confined-compression"):
+        make_model("cylinder")
+    with pytest.raises(ParameterError, match="steps = 0 is out of range"):
+        make_model("confined-compression", steps=0)
+    with pytest.raises(ParameterError, match="mesh"):
+        make_model("bearing", mesh="medium")
+    with pytest.raises(ParameterError, match="initial state has 5 entries"):
+        MODEL.solve({"kappa": 1e-15, "width": 3e-3, "speed": 1.0, "interference": 1e-4}, np.zeros(5))
