@@ -150,8 +150,14 @@ def plot_parity(dataset, indices, pred: dict, report: dict, path: str) -> None:
         lo_, hi_ = both.min(), both.max()
         ax.plot([lo_, hi_], [lo_, hi_], "k-", lw=0.6)
         if np.all(both > 0) and hi_ / lo_ > 20:
+            from matplotlib.ticker import NullFormatter
+
             ax.set_xscale("log")
             ax.set_yscale("log")
+            for a in (ax.xaxis, ax.yaxis):
+                a.set_minor_formatter(NullFormatter())
+        for a in (ax.xaxis, ax.yaxis):
+            a.get_offset_text().set_fontsize(6)
         e = report["qoi"][q]
         ax.set_title(f"{q}\nmedian {e['median_rel_error']:.2%}, max {e['max_rel_error']:.2%}", fontsize=8)
         ax.set_xlabel(f"FOM [{e['units']}]", fontsize=7)
