@@ -1,0 +1,60 @@
+"""``porosurrogate train-rom``: POD-Galerkin reduced model with ECSW hyper-reduction (docs/rom.md)."""
+
+from __future__ import annotations
+
+import math
+
+from ..params import ParameterError
+from .common import add_common_output, report, write_json
+
+NAME = "train-rom"
+HELP = "train the POD-Galerkin reduced model (ECSW hyper-reduction) on a snapshot dataset with fields"
+
+
+def add_arguments(p):
+    p.add_argument("--dataset", required=True, metavar="TRAIN.nc", help="snapshot dataset with fields (u, p)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--tol", type=float, default=None,
+                   help="POD truncation: energy left out of each block (default 1e-6)")
+    g.add_argument("--size", type=int, default=None, help="POD truncation: modes per block (instead of --tol)")
+    p.add_argument("--no-hyper", action="store_true", help="no hyper-reduction: every cell with weight 1 (slow)")
+    p.add_argument("--ecsw-tol", type=float, default=None, help="ECSW fit tolerance (default 1e-3)")
+    p.add_argument("--out", required=True, metavar="ROM.nc", help="reduced model file to write (netCDF)")
+    add_common_output(p)
+
+
+def run(args) -> int:
+    from ..rom.model import DEFAULT_ECSW_TOL, DEFAULT_TOL
+    from ..rom.train import train_rom
+
+    tol = DEFAULT_TOL if args.tol is None and args.size is None else args.tol
+    if tol is not None and not (math.isfinite(tol) and 0.0 < tol < 1.0):
+        raise ParameterError(f"--tol = {tol} is out of range: allowed (0, 1)")
+    if args.size is not None and args.size < 1:
+        raise ParameterError(f"--size = {args.size} is out of range: allowed 1 ... the number of snapshots")
+    etol = DEFAULT_ECSW_TOL if args.ecsw_tol is None else args.ecsw_tol
+    if not (math.isfinite(etol) and 0.0 < etol < 1.0):
+        raise ParameterError(f"--ecsw-tol = {etol} is out of range: allowed (0, 1)")
+    if not args.out.endswith(".nc"):
+        raise ParameterError(f"--out {args.out!r} must name a netCDF file (.nc)")
+    rom = train_rom(args.dataset, tol=tol, size=args.size, hyper=not args.no_hyper, progress=not args.quiet,
+                    ecsw_tol=etol)
+    rom.save(args.out)
+    if args.plot:
+        from ..rom.plots import plot_singular_values
+
+        plot_singular_values(rom, args.plot)
+    m = rom.meta
+    out = {"model": "rom", "out": args.out, "reduced_dimension": rom.reduced_dimension,
+           "basis": {"u": rom.r_u, "p": rom.r_p}, "sampled_elements": rom.sampled_elements,
+           "ecsw": m["ecsw"], "tol": m["tol"], "size": m["size"], "hyper": m["hyper"], "n_train": m["n_train"],
+           "mesh_level": m["mesh_level"], "offline_seconds": m["offline_seconds"],
+           "singular_values": {"u": rom.arrays["sv_u"].tolist(), "p": rom.arrays["sv_p"].tolist()}}
+    if args.json:
+        write_json(args.json, out)
+    se = rom.sampled_elements
+    report(args, (
+        f"reduced model {args.out}: {m['n_train']} training samples, basis u {rom.r_u} + p {rom.r_p} modes\n"
+        f"  sampled: {se['cells']} of {se['cells_total']} cells (ECSW residual {m['ecsw']['residual']:.2e}), "
+        f"{se['film_facets']} film and {se['contact_facets']} contact facets; offline {m['offline_seconds']:.1f} s"))
+    return 0

@@ -1,0 +1,127 @@
+"""Save / load a reduced model: one netCDF-4 file of plain arrays + JSON metadata (no pickle).
+
+Global attributes: ``kind`` = "rom", ``schema`` = "porosurrogate.rom", ``schema_version`` = 1,
+``fom_source_sha256`` (the FOM source the model was trained with, which its kernels are),
+``mesh_level``, ``meta_json`` (training settings, sizes, material) and ``content_sha256``
+(SHA-256 of every array and of ``meta_json``: an edited or truncated file is refused).
+Each array is a variable with its own dimensions ``<name>_d<k>``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+
+import numpy as np
+
+from ..params import ParameterError
+
+SCHEMA = "porosurrogate.rom"
+SCHEMA_VERSION = 1
+REQUIRED = ("V", "train_q", "train_kappa", "train_width", "train_speed", "param_lo", "param_hi",
+            "indicator_dofs", "s_cell_weight", "s_film_weight", "s_contact_weight", "sv_u", "sv_p")
+
+
+def _digest(arrays: dict, meta_json: str) -> str:
+    h = hashlib.sha256()
+    for name in sorted(arrays):
+        a = np.ascontiguousarray(arrays[name])
+        h.update(name.encode() + b"\0" + str(a.dtype.str).encode() + str(a.shape).encode())
+        h.update(a.tobytes())
+    h.update(meta_json.encode())
+    return h.hexdigest()
+
+
+def _stored(a) -> np.ndarray:
+    a = np.asarray(a)
+    if a.dtype == bool:
+        a = a.astype(np.int8)
+    if a.dtype.kind == "i":
+        a = a.astype(np.int64)
+    elif a.dtype.kind != "f":
+        a = a.astype(np.float64)
+    return np.ascontiguousarray(a)
+
+
+def save_rom(model, path: str) -> None:
+    """Write ``model`` to ``path`` (temporary file, then rename)."""
+    import netCDF4
+
+    from ..commands.common import atomic_write
+
+    arrays = {k: _stored(v) for k, v in model.arrays.items() if k != "Vp_vertices"}
+    meta_json = json.dumps(model.meta, sort_keys=True, default=float)
+    digest = _digest(arrays, meta_json)
+
+    def write(tmp):
+        with netCDF4.Dataset(tmp, "w", format="NETCDF4") as nc:
+            nc.setncatts({"kind": model.kind, "schema": SCHEMA, "schema_version": np.int32(SCHEMA_VERSION),
+                          "fom_source_sha256": model.meta["fom_source_sha256"],
+                          "mesh_level": model.meta["mesh_level"], "meta_json": meta_json,
+                          "content_sha256": digest,
+                          "title": "porosurrogate POD-Galerkin reduced model of the bearing (ECSW)"})
+            for name, a in arrays.items():
+                dims = []
+                for k, n in enumerate(a.shape):
+                    d = f"{name}_d{k}"
+                    nc.createDimension(d, n)
+                    dims.append(d)
+                v = nc.createVariable(name, a.dtype, tuple(dims), zlib=True, complevel=1)
+                v[...] = a
+
+    atomic_write(path, write)
+
+
+def load_rom(path: str, check_fom: bool = True):
+    """Read a reduced model written by ``save_rom``.  A missing, foreign, edited or truncated
+    file, or one trained with another FOM version, raises ``ParameterError`` (one line)."""
+    import os
+
+    from ..snapshots.store import fom_source_fingerprint
+    from .model import KIND, ReducedModel
+
+    if not os.path.isfile(path):
+        raise ParameterError(f"reduced model {path!r} does not exist")
+    try:
+        import netCDF4
+
+        with netCDF4.Dataset(path, "r") as nc:
+            attrs = {k: nc.getncattr(k) for k in nc.ncattrs()}
+            if attrs.get("schema") != SCHEMA or attrs.get("kind") != KIND:
+                raise ParameterError(f"{path} is not a porosurrogate reduced model: schema = {attrs.get('schema')!r}, "
+                                     f"kind = {attrs.get('kind')!r} (expected {SCHEMA!r}, {KIND!r})")
+            nc.set_auto_mask(False)
+            arrays = {name: np.array(v[...]) for name, v in nc.variables.items()}
+    except ParameterError:
+        raise
+    except Exception as exc:
+        raise ParameterError(f"{path} is not a readable netCDF file ({type(exc).__name__})") from None
+    try:
+        version = int(attrs.get("schema_version"))
+    except (TypeError, ValueError):
+        version = None
+    if version != SCHEMA_VERSION:
+        raise ParameterError(f"{path} has schema_version = {attrs.get('schema_version')!r}: "
+                             f"this porosurrogate reads {SCHEMA_VERSION}")
+    missing = [n for n in REQUIRED if n not in arrays]
+    if missing or "meta_json" not in attrs or "content_sha256" not in attrs:
+        raise ParameterError(f"{path} lacks {', '.join(missing) or 'its metadata'}: not a complete reduced model")
+    meta_json = str(attrs["meta_json"])
+    if _digest(arrays, meta_json) != attrs["content_sha256"]:
+        raise ParameterError(f"{path}: the content does not match its content_sha256 (edited or corrupt file)")
+    try:
+        meta = json.loads(meta_json)
+    except ValueError:
+        raise ParameterError(f"{path}: meta_json is not valid JSON") from None
+    cur = fom_source_fingerprint()
+    if check_fom and meta.get("fom_source_sha256") != cur:
+        raise ParameterError(f"{path} was trained with another FOM version (fom_source_sha256 "
+                             f"{str(meta.get('fom_source_sha256'))[:12]}..., this code {cur[:12]}...): retrain it")
+    from ..params import MESH_LEVELS
+
+    if meta.get("mesh_level") not in MESH_LEVELS or attrs.get("mesh_level") != meta.get("mesh_level"):
+        raise ParameterError(f"{path} records mesh level {attrs.get('mesh_level')!r}: allowed {', '.join(MESH_LEVELS)}")
+    n, r = arrays["V"].shape
+    if n != meta.get("n_dofs") or r != meta.get("r_u", -1) + meta.get("r_p", -1):
+        raise ParameterError(f"{path}: basis shape {arrays['V'].shape} disagrees with its metadata")
+    return ReducedModel(meta, arrays)

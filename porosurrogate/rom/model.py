@@ -1,0 +1,285 @@
+"""The reduced model: training (POD, ECSW) and the online solve.
+
+``train_rom(dataset)`` builds a :class:`ReducedModel` from a snapshot dataset with fields;
+``ReducedModel.solve(kappa, width, speed)`` runs reduced Newton from the nearest training
+sample and returns a :class:`ReducedSolution`.  See docs/rom.md for the equations and
+the choices.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from types import SimpleNamespace
+
+import numpy as np
+
+from ..params import WIDTH_RANGE, BearingGeometry, Material, ParameterError, _check
+from .basis import pod, projection_error, states_from_dataset
+from .reduced import ReducedOperator
+from .sampled import W_REF, SampledBearing, extract
+from .solve import reduced_newton
+
+KIND = "rom"
+DEFAULT_TOL = 1e-6  # energy left out of each POD block
+DEFAULT_ECSW_TOL = 1e-3  # relative residual of the ECSW fit on the training states
+PARAMS = ("kappa", "width", "speed")
+QOI_MAIN = ("fluid_load_bs", "solid_load_bs", "fluid_load_ls", "solid_load_ls", "total_load", "peak_pressure")
+
+
+def scaled_parameters(kappa, width, speed, bounds) -> np.ndarray:
+    """Points in the unit cube of (log10(kappa/speed), width, log10 speed) over the training bounds:
+    the pressure equation's mobility is k^ ~ kappa / Omega (DESIGN.md section 8)."""
+    lk = np.log10(np.asarray(kappa, float) / np.asarray(speed, float))
+    z = np.column_stack([lk, np.asarray(width, float), np.log10(np.asarray(speed, float))])
+    lo, hi = bounds
+    return (z - lo) / np.where(hi > lo, hi - lo, 1.0)
+
+
+@dataclass
+class ReducedSolution:
+    """A reduced solve: reduced coordinates ``q``, QoIs (SI), timing and diagnostics."""
+
+    q: np.ndarray
+    qoi: dict
+    params: dict
+    online_time: float
+    timing: dict
+    error_indicator: float
+    newton: dict
+    start_sample: int
+    full_residual: float | None = None
+    model: "ReducedModel" = field(repr=False, default=None)
+
+    def state(self) -> np.ndarray:
+        """Nondimensional full state x = V q (u/L, p/G)."""
+        return self.model.V @ self.q
+
+    def fields(self) -> dict:
+        """SI nodal fields: "u" (N2, 3) [m] on the P2 nodes, "p" (N1,) [Pa] on the vertices."""
+        x = self.state()
+        nu = self.model.n_u
+        return {"u": x[:nu].reshape(-1, 3) * self.model.length, "p": x[nu:] * self.model.stress}
+
+    def to_json(self) -> dict:
+        out = {"qoi": dict(self.qoi), "params": dict(self.params), "online_time": self.online_time,
+               "online_time_split": dict(self.timing), "reduced_dimension": self.model.reduced_dimension,
+               "sampled_elements": self.model.sampled_elements, "error_indicator": self.error_indicator,
+               "newton": {"iterations": self.newton["iterations"], "history": list(self.newton["history"]),
+                          "continuation_steps": self.newton.get("continuation_steps", 1)},
+               "start_sample": self.start_sample}
+        if self.full_residual is not None:
+            out["full_residual"] = self.full_residual
+        return out
+
+
+class ReducedModel:
+    """POD-Galerkin reduced bearing with ECSW hyper-reduction (``kind = "rom"``).
+
+    Built by :func:`train_rom` or :func:`porosurrogate.rom.io.load_rom`; ``meta`` (JSON-able)
+    and ``arrays`` (numpy) are everything it holds, and everything ``save`` writes."""
+
+    kind = KIND
+
+    def __init__(self, meta: dict, arrays: dict):
+        self.meta = meta
+        self.arrays = arrays
+        self._setup()
+
+    # ---- construction from the stored data ----------------------------------
+    def _setup(self):
+        m, a = self.meta, self.arrays
+        self.material = Material(**m["material"])
+        self.interference = float(m["interference"])
+        self.length, self.stress = 1e-3, self.material.shear_modulus
+        self.V = a["V"]
+        self.r_u, self.r_p = int(m["r_u"]), int(m["r_p"])
+        self.n_u = int(m["n_u"])
+        from ..fom.bearing import BearingOptions
+        from ..params import Contact
+
+        opt = dict(m["options"])
+        opt["contact"] = Contact(**opt["contact"])
+        self.options = BearingOptions(**opt)
+        self.sample_data = {k[len("s_"):]: v for k, v in a.items() if k.startswith("s_")}
+        self.bounds = (a["param_lo"], a["param_hi"])
+        self.train_scaled = scaled_parameters(a["train_kappa"], a["train_width"], a["train_speed"], self.bounds)
+        # local numbering of the sampled sub-problem (width independent): built once
+        probe = SampledBearing(self.sample_data, self.material.replace(kappa=1e-14),
+                               BearingGeometry(width=W_REF, speed=1.0, interference=self.interference),
+                               self.options, W_REF)
+        self.local_global = probe.space.global_dofs(self.n_u)  # sorted: nodes then vertices
+        self.V_loc = np.ascontiguousarray(self.V[self.local_global])
+        self.arrays["Vp_vertices"] = np.ascontiguousarray(self.V[self.n_u:, self.r_u:])
+        self.vm_cells_local = np.flatnonzero(self.sample_data["cell_vm"] > 0)
+        self.indicator_rows = np.searchsorted(self.local_global, a["indicator_dofs"])
+        if not np.array_equal(self.local_global[self.indicator_rows], a["indicator_dofs"]):
+            raise ParameterError("reduced model: indicator DOFs outside the sampled elements (inconsistent file)")
+
+    @property
+    def reduced_dimension(self) -> int:
+        return self.r_u + self.r_p
+
+    @property
+    def sampled_elements(self) -> dict:
+        w = self.sample_data
+        return {"cells": int((w["cell_weight"] > 0).sum()), "film_facets": int((w["film_weight"] > 0).sum()),
+                "contact_facets": int((w["contact_weight"] > 0).sum()),
+                "cells_total": int(self.meta["n_cells"]), "film_facets_total": int(self.meta["n_film_facets"]),
+                "lubricating_facets_total": int(self.meta["n_ls_facets"]),
+                "qoi_cells": int(self.vm_cells_local.size), "indicator_cells": int((w["cell_indicator"] > 0).sum())}
+
+    # ---- online -----------------------------------------------------------------
+    def _check_point(self, kappa, width, speed):
+        for name, v in (("kappa", kappa), ("width", width), ("speed", speed)):
+            if not isinstance(v, (int, float, np.floating, np.integer)) or not math.isfinite(float(v)):
+                raise ParameterError(f"{name} = {v!r} is not a finite number")
+        _check("kappa", float(kappa), 0.0, None, unit="m^2")
+        _check("width", float(width), WIDTH_RANGE[0], WIDTH_RANGE[1], low_open=False, unit="m")
+        _check("speed", float(speed), 0.0, None, unit="rad/s")
+
+    def operator(self, kappa, width, speed, hyper: bool = True):
+        """(SampledBearing, ReducedOperator) at one parameter point."""
+        mat = self.material.replace(kappa=float(kappa))
+        geo = BearingGeometry(width=float(width), speed=float(speed), interference=self.interference)
+        sb = SampledBearing(self.sample_data, mat, geo, self.options, float(width))
+        w = self.sample_data
+        op = ReducedOperator(sb, self.V_loc, {"cells": w["cell_weight"], "film": w["film_weight"],
+                                              "contact": w["contact_weight"]})
+        return sb, op
+
+    def nearest(self, kappa, width, speed) -> int:
+        z = scaled_parameters([kappa], [width], [speed], self.bounds)[0]
+        return int(np.argmin(np.linalg.norm(self.train_scaled - z, axis=1)))
+
+    def indicator(self, sb, x_loc) -> float:
+        """Norm of the full model's residual on the indicator DOFs (their element patches are
+        sampled with weight 1): a sampled a-posteriori estimate of ||r(V q)||."""
+        w = self.sample_data
+        from ..fom.assembly import assemble_vector
+
+        n = self.local_global.size
+        r = np.zeros(n)
+        act = np.flatnonzero(w["cell_indicator"] > 0)
+        Re, _ = sb.cells.local(x_loc, act, np.ones(act.size), False)
+        r += assemble_vector(n, sb.space.cell_dofs[act], Re)
+        for name in ("film", "contact"):
+            t = sb.terms[name]
+            Re, _ = t.local(x_loc, None, None, False)
+            r += assemble_vector(n, t.dofs, Re)
+        return float(np.linalg.norm(r[self.indicator_rows]))
+
+    def solve(self, kappa, width, speed, check: bool = False, start=None) -> ReducedSolution:
+        """Reduced solve at (kappa [m^2], width [m], speed [rad/s]); ``check``: also the full
+        model's residual norm at the reconstructed state (builds the full model: slow).
+        ``start``: position of the training sample to start from (default: the nearest)."""
+        try:
+            from threadpoolctl import threadpool_limits
+        except ImportError:  # pragma: no cover
+            return self._solve(kappa, width, speed, check, start)
+        # the reduced GEMMs are small: one BLAS thread (measured 3-10x faster than two threads on
+        # the 2-core machine under load)
+        with threadpool_limits(limits=1, user_api="blas"):
+            return self._solve(kappa, width, speed, check, start)
+
+    def _solve(self, kappa, width, speed, check, start) -> ReducedSolution:
+        from ..fom.newton import ConvergenceError
+        from .qoi import reduced_qoi
+
+        self._check_point(kappa, width, speed)
+        t0 = time.perf_counter()
+        sb, op = self.operator(kappa, width, speed)
+        i0 = self.nearest(kappa, width, speed) if start is None else int(start)
+        q0 = self.arrays["train_q"][i0]
+        label = f"reduced solve kappa={kappa:.3e} m^2 width={width:.4g} m speed={speed:.4g} rad/s"
+        steps = 1
+        try:
+            q, info = reduced_newton(op, q0, atol=self.meta["atol"], label=label)
+        except ConvergenceError as exc:
+            q, info, steps = self._continuation(op, sb, i0, kappa, width, speed, label, exc)
+        t1 = time.perf_counter()
+        x_loc = op.state(q)
+        qoi = reduced_qoi(self, sb, q, x_loc)
+        t2 = time.perf_counter()
+        ind = self.indicator(sb, x_loc)
+        t3 = time.perf_counter()
+        timing = {"kernels": op.timing["kernels"], "projection": op.timing["projection"],
+                  "reduced_solve": (t1 - t0) - op.timing["kernels"] - op.timing["projection"],
+                  "qoi": t2 - t1, "indicator": t3 - t2}
+        info["continuation_steps"] = steps
+        sol = ReducedSolution(q=q, qoi=qoi, params={"kappa": float(kappa), "width": float(width),
+                                                    "speed": float(speed), "interference": self.interference},
+                              online_time=t3 - t0, timing=timing, error_indicator=ind, newton=info,
+                              start_sample=int(self.arrays["train_sample"][i0]), model=self)
+        if check:
+            sol.full_residual = self.full_residual(sol)
+        return sol
+
+    def _continuation(self, op, sb, i0, kappa, width, speed, label, first_exc):
+        """Fallback: homotopy from the start sample's parameters to the target (log kappa,
+        width, log speed linearly in t), step halving on failure."""
+        from ..fom.newton import ConvergenceError
+
+        a = self.arrays
+        p0 = np.array([math.log10(a["train_kappa"][i0]), a["train_width"][i0], math.log10(a["train_speed"][i0])])
+        p1 = np.array([math.log10(kappa), width, math.log10(speed)])
+        q = a["train_q"][i0].copy()
+        t, dt, steps, its = 0.0, 0.25, 0, 0
+        hist = list(first_exc.history)
+        while t < 1.0:
+            tn = min(1.0, t + dt)
+            pk = p0 + tn * (p1 - p0)
+            _, opn = self.operator(10 ** pk[0], pk[1], 10 ** pk[2])
+            try:
+                q, info = reduced_newton(opn, q, atol=self.meta["atol"], label=label)
+            except ConvergenceError as exc:
+                hist += exc.history
+                dt *= 0.5
+                if dt < 1e-3:
+                    raise ConvergenceError(f"{first_exc} -- and the continuation from training sample "
+                                           f"{int(a['train_sample'][i0])} stalled at t = {t:.3f}", hist) from None
+                continue
+            for k in op.timing:
+                op.timing[k] += opn.timing[k]
+            t = tn
+            steps += 1
+            its += info["iterations"]
+            hist += info["history"]
+            dt = min(2 * dt, 0.5)
+        return q, {"iterations": its, "history": hist, "solve_seconds": 0.0}, steps
+
+    def full_model(self, width, speed, kappa):
+        from ..fom.bearing import BearingModel
+
+        return BearingModel(self.material.replace(kappa=float(kappa)),
+                            BearingGeometry(width=float(width), speed=float(speed), interference=self.interference),
+                            self.meta["mesh_level"], self.options)
+
+    def full_residual(self, sol: ReducedSolution, model=None) -> float:
+        """||r_free(V q)|| of the full model (nondimensional, as the full Newton's merit)."""
+        p = sol.params
+        fm = model or self.full_model(p["width"], p["speed"], p["kappa"])
+        r = fm.problem.residual(sol.state())
+        return float(np.linalg.norm(r[fm.problem.free]))
+
+    # ---- the validation interface -------------------------------------------------
+    def predict(self, kappa, width, speed) -> dict:
+        """{qoi: {"mean": (n,)}} at points (vectorised over arrays); per-point solutions in
+        ``last_solutions_``."""
+        k, w, s = np.broadcast_arrays(np.atleast_1d(np.asarray(kappa, float)), np.atleast_1d(np.asarray(width, float)),
+                                      np.atleast_1d(np.asarray(speed, float)))
+        sols = [self.solve(float(a), float(b), float(c)) for a, b, c in zip(k, w, s)]
+        self.last_solutions_ = sols
+        names = list(sols[0].qoi) if sols else []
+        return {n: {"mean": np.array([so.qoi[n] for so in sols])} for n in names}
+
+    def validation_extras(self, dataset, indices, rel_errors: dict, fom: bool = False) -> dict:
+        from .validation import validation_extras
+
+        return validation_extras(self, dataset, indices, rel_errors, fom=fom)
+
+    def save(self, path: str) -> None:
+        from .io import save_rom
+
+        save_rom(self, path)

@@ -1,0 +1,29 @@
+"""Figures of the reduced model (matplotlib, Agg backend)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def plot_singular_values(rom, path: str) -> None:
+    """Normalised singular values of the u and p snapshot blocks, truncation marked."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ..commands.common import atomic_write
+
+    fig, ax = plt.subplots(figsize=(5.5, 3.8))
+    for key, r, c in (("sv_u", rom.r_u, "C0"), ("sv_p", rom.r_p, "C1")):
+        s = np.asarray(rom.arrays[key], float)
+        ax.semilogy(np.arange(1, s.size + 1), s / s[0], "o-", ms=3, color=c, label=f"{key[3:]} ({r} modes kept)")
+        ax.axvline(r, color=c, ls=":", lw=1)
+    ax.set_xlabel("mode")
+    ax.set_ylabel("singular value / first")
+    ax.set_title(f"POD of {rom.meta['n_train']} snapshots ({rom.meta['mesh_level']} mesh)")
+    ax.legend()
+    ax.grid(True, which="both", alpha=0.3)
+    fig.tight_layout()
+    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=120, format="png"))
+    plt.close(fig)

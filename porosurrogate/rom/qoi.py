@@ -1,0 +1,119 @@
+"""Quantities of interest from reduced coordinates, without a pass over the mesh.
+
+The same definitions as ``fom.qoi.compute_qoi`` (names, SI units, full width):
+
+* backing surface and sector cuts: the deformation gradient at each facet quadrature
+  point is linear in the displacement coordinates, F = I + sum_j q_j grad(u_j), so the
+  per-mode gradients (and the per-mode pressures) at those points are precomputed at the
+  reference width (:func:`surface_tensors`); online the solid stress P_s(F) is evaluated
+  there (``fom.qoi._effective_piola``) with the gradients' z components divided by the
+  width stretch s and the facet weights times s (the surfaces are ruled along z: their
+  normals have no z component, checked when the tensors are built);
+* lubricating surface: film load and contact load (and the minimum gap) on the sampled
+  film / contact-band facets, which carry every facet of the film zone with weight 1
+  (the contact pressure off the band is checked negligible on the training states);
+* peak / minimum pore pressure: p = V_p q_p at all vertices (a small dense product);
+* peak von Mises stress: over the sampled cells, which include the cells where the
+  training states had their largest von Mises stress.
+"""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+
+from ..fom.qoi import _effective_piola, _facet_bases, cell_fields
+
+SURFACES = ("backing", "inflow", "outflow")
+
+
+def surface_tensors(model, Vu: np.ndarray, Vp: np.ndarray) -> dict:
+    """Per-mode displacement gradients (r_u, 3, 3, F, Q) and pressures (r_p, F, Q) at the
+    facet quadrature points of the backing surface and the cuts (reference-width model)."""
+    out = {}
+    for name in SURFACES:
+        fb2, fb1 = _facet_bases(model)[name]
+        N = fb2.normals.transpose(1, 2, 0)
+        if np.abs(N[..., 2]).max() > 1e-10:
+            raise ValueError(f"surface {name} has normals with a z component: the width map would change them")
+        grads = np.empty((Vu.shape[1], 3, 3) + fb2.dx.shape)
+        for j in range(Vu.shape[1]):
+            u = Vu[:, j].reshape(-1, 3)
+            grads[j] = np.stack([fb2.interpolate(u[:, i]).grad for i in range(3)])
+        pres = np.stack([np.asarray(fb1.interpolate(Vp[:, j])) for j in range(Vp.shape[1])])
+        out[f"qoi_{name}_grad"] = grads
+        out[f"qoi_{name}_p"] = pres
+        out[f"qoi_{name}_normal"] = N
+        out[f"qoi_{name}_dx"] = np.asarray(fb2.dx)
+    return out
+
+
+def _surface_loads(arrays, name, qu, qp, s, moduli_model, alpha):
+    """(solid, fluid, total) integrals over a surface, nondimensional, half width (as fom.qoi)."""
+    g = np.tensordot(qu, arrays[f"qoi_{name}_grad"], axes=(0, 0))  # (i, j, F, Q)
+    g[:, 2] /= s
+    F = (np.eye(3)[:, :, None, None] + g).transpose(2, 3, 0, 1)
+    Ps, J, FiT = _effective_piola(moduli_model, F)
+    N = arrays[f"qoi_{name}_normal"]
+    pq = np.tensordot(qp, arrays[f"qoi_{name}_p"], axes=(0, 0))
+    dx = arrays[f"qoi_{name}_dx"] * s
+    solid = (np.einsum("fqij,fqj->fqi", Ps, N)[..., 1] * dx).sum()
+    fluid = (pq * (-N[..., 1]) * dx).sum()
+    PN = np.einsum("fqij,fqj->fqi", Ps - alpha * (pq * J)[..., None, None] * FiT, N)
+    total = (PN[..., 1] * dx).sum()
+    return solid, fluid, total
+
+
+def reduced_qoi(rom, sampled, q: np.ndarray, x_loc: np.ndarray) -> dict:
+    """All bearing QoIs (the names and SI units of ``fom.qoi.compute_qoi``)."""
+    a = rom.arrays
+    ru = rom.r_u
+    qu, qp = q[:ru], q[ru:]
+    sc = sampled.scales
+    s = sampled.stretch
+    f = 2.0 * sc.force
+    mm = SimpleNamespace(scales=sc, material=sampled.material)
+    alpha = sampled.material.alpha
+    solid_bs, fluid_bs, total_bs = _surface_loads(a, "backing", qu, qp, s, mm, alpha)
+    cuts = sum(_surface_loads(a, k, qu, qp, s, mm, alpha)[2] for k in ("inflow", "outflow"))
+    cs = sampled.contact_surface
+    h = sampled.contact.gap(x_loc)
+    pc = sampled.law(h)[0]
+    solid_ls = (pc * cs.dA).sum()
+    S = sampled.film_surface
+    _, _, nda = S.deformed_area_vector(x_loc)
+    fluid_ls = (S.wref[None, :] * S.pressure_at(x_loc) * nda[..., 1]).sum()
+    wall = fluid_ls + solid_ls
+    fbr = abs(wall - (total_bs + cuts)) / max(abs(wall), 1e-300)
+    p = a["Vp_vertices"] @ qp
+    imax, imin = int(np.argmax(p)), int(np.argmin(p))
+    theta, rad, zeta = a["vertex_theta"], a["vertex_r"], a["vertex_zeta"]
+    width = sampled.geometry.width
+    _, vm = cell_fields(sampled, x_loc)
+    vm_max = float(vm[rom.vm_cells_local].max()) if rom.vm_cells_local.size else float(vm.max())
+
+    def frac(u, v):
+        return u / (u + v) if (u + v) != 0 else 0.0
+
+    def ratio(u, v):
+        return u / v if v != 0 else float("inf")
+
+    out = {
+        "fluid_load_bs": fluid_bs * f, "solid_load_bs": solid_bs * f,
+        "fluid_load_ls": fluid_ls * f, "solid_load_ls": solid_ls * f,
+        "fluid_load_fraction_bs": frac(fluid_bs, solid_bs), "fluid_load_fraction_ls": frac(fluid_ls, solid_ls),
+        "fluid_solid_ratio_bs": ratio(fluid_bs, solid_bs), "fluid_solid_ratio_ls": ratio(fluid_ls, solid_ls),
+        "peak_pressure": float(p[imax] * sc.stress),
+        "peak_pressure_theta": float(theta[imax]), "peak_pressure_r": float(rad[imax]),
+        "peak_pressure_z": float(zeta[imax] * width / 2.0),
+        "min_pressure": float(p[imin] * sc.stress),
+        "min_pressure_theta": float(theta[imin]), "min_pressure_r": float(rad[imin]),
+        "min_pressure_z": float(zeta[imin] * width / 2.0),
+        "peak_von_mises": vm_max,
+        "min_gap": float(h.min() * sc.length),
+        "total_load": wall * f,
+        "backing_reaction": (total_bs + cuts) * f,
+        "force_balance_residual": float(fbr),
+    }
+    return {k: float(v) for k, v in out.items()}

@@ -1,0 +1,82 @@
+"""Galerkin projection of the sampled terms' element residuals and tangents.
+
+For a term with sampled elements e (weights xi_e) and the reduced basis restricted to each
+element's local DOFs, V_e (n_loc, r), the reduced residual and tangent are
+
+    r^(q) = sum_e xi_e V_e^T r_e(V_e q),      K^(q) = sum_e xi_e V_e^T K_e(V_e q) V_e,
+
+with r_e, K_e the full model's own element kernels (``local()`` with the weights, so
+xi_e enters exactly as it does in the full model's quadrature).  Nothing is assembled
+into a global vector or sparse matrix: the local state x_loc = V_loc q lives on the DOFs
+of the sampled elements only, and the contraction is one GEMM per term.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+
+class ReducedOperator:
+    """Reduced residual / tangent of a ``SampledBearing`` in the basis ``V_loc`` (n_local, r).
+
+    ``weights``: {term name: (n_el,) weights} (a zero weight skips the element)."""
+
+    def __init__(self, sampled, V_loc: np.ndarray, weights: dict):
+        self.sampled = sampled
+        self.V = np.ascontiguousarray(V_loc)
+        self.r = V_loc.shape[1]
+        self.weights = {k: np.asarray(w, float) for k, w in weights.items()}
+        self.Ve = {}
+        self.active = {}
+        for name, w in self.weights.items():
+            act = np.flatnonzero(w != 0.0)
+            self.active[name] = act
+            dofs = sampled.local_dofs(name)[act]
+            self.Ve[name] = np.ascontiguousarray(self.V[dofs])  # (n_act, n_loc, r)
+        self.timing = {"kernels": 0.0, "projection": 0.0}
+
+    def state(self, q: np.ndarray) -> np.ndarray:
+        return self.V @ q
+
+    def _local(self, name, x, want_matrix):
+        t = self.sampled.terms[name]
+        act = self.active[name]
+        w = self.weights[name][act]
+        if act.size == self.weights[name].size:
+            return t.local(x, None, w, want_matrix)
+        return t.local(x, act, w, want_matrix)
+
+    def evaluate(self, q: np.ndarray, want_matrix: bool = True):
+        """(r^, K^ or None) at the reduced coordinates q."""
+        t0 = time.perf_counter()
+        x = self.V @ q
+        parts = {}
+        for name in self.weights:
+            if self.active[name].size:
+                parts[name] = self._local(name, x, want_matrix)
+        t1 = time.perf_counter()
+        r = np.zeros(self.r)
+        K = np.zeros((self.r, self.r)) if want_matrix else None
+        for name, (Re, Ke) in parts.items():
+            Ve = self.Ve[name]
+            n, m, rr = Ve.shape
+            r += Ve.reshape(n * m, rr).T @ Re.reshape(n * m)
+            if want_matrix:
+                KV = np.einsum("eij,ejr->eir", Ke, Ve, optimize=True)  # (n, m, r); np.matmul on stacks
+                # of small matrices measured 30x slower here
+                K += Ve.reshape(n * m, rr).T @ KV.reshape(n * m, rr)
+        t2 = time.perf_counter()
+        self.timing["kernels"] += t1 - t0
+        self.timing["projection"] += t2 - t1
+        return r, K
+
+    def element_contributions(self, name: str, x_loc: np.ndarray) -> np.ndarray:
+        """(n_el, r) projected element residuals V_e^T r_e(x) of every element of a term
+        (weight 1 each): the columns of the ECSW system."""
+        t = self.sampled.terms[name]
+        n_el = self.sampled.local_dofs(name).shape[0]
+        Re, _ = t.local(x_loc, np.arange(n_el), np.ones(n_el), False)
+        Vall = self.V[self.sampled.local_dofs(name)]  # (n_el, n_loc, r)
+        return np.einsum("emr,em->er", Vall, Re)

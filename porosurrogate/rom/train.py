@@ -1,0 +1,227 @@
+"""Offline stage: POD basis, ECSW sample and weights, QoI tensors (docs/rom.md)."""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+import time
+
+import numpy as np
+
+from ..params import BearingGeometry, Material, ParameterError
+from .basis import pod, projection_error, states_from_dataset
+from .ecsw import nnls_tolerance
+from .model import DEFAULT_ECSW_TOL, DEFAULT_TOL, ReducedModel, scaled_parameters
+from .reduced import ReducedOperator
+from .sampled import W_REF, SampledBearing, extract
+
+
+def _material_from_attrs(ds) -> Material:
+    names = [f.name for f in dataclasses.fields(Material) if f.name != "kappa"]
+    missing = [n for n in names if f"material_{n}" not in ds.attrs]
+    if missing:
+        raise ParameterError(f"dataset lacks the material attributes {', '.join('material_' + n for n in missing)}")
+    return Material(kappa=1e-14, **{n: float(ds.attrs[f"material_{n}"]) for n in names})
+
+
+def _training_samples(ds, allow_stale: bool):
+    from ..snapshots.store import fom_source_fingerprint
+
+    if ds.attrs.get("model") != "bearing":
+        raise ParameterError(f"the dataset's model is {ds.attrs.get('model')!r}: a reduced model needs 'bearing'")
+    if "u" not in ds.variables or "p" not in ds.variables:
+        raise ParameterError("the dataset has no fields (u, p): generate it with --fields")
+    rec = str(ds.attrs.get("fom_source_sha256", "unrecorded"))
+    cur = fom_source_fingerprint()
+    if rec != cur and not allow_stale:
+        raise ParameterError(f"the dataset was computed by another FOM version (fom_source_sha256 {rec[:12]}..., "
+                             f"this code {cur[:12]}...): regenerate it")
+    ok = np.flatnonzero(np.asarray(ds["status"].values) == 0)
+    if ok.size < 2:
+        raise ParameterError(f"the dataset has {ok.size} converged samples: a reduced model needs at least 2")
+    inter = np.unique(np.asarray(ds["interference"].values)[ok])
+    if inter.size != 1:
+        raise ParameterError(f"the dataset's samples have {inter.size} interferences: a reduced model needs one")
+    return ok, float(inter[0]), rec, cur
+
+
+def _bar(progress, total, desc):
+    if not progress:
+        return None
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, desc=desc, file=sys.stderr, leave=False)
+
+
+def train_rom(dataset, tol: float | None = DEFAULT_TOL, size=None, hyper: bool = True, progress: bool = True,
+              ecsw_tol: float = DEFAULT_ECSW_TOL, allow_stale: bool = False, indicator_vertices: int = 40,
+              vm_per_state: int = 4, perturbation: float = 0.25, max_active: int | None = None,
+              indices=None) -> ReducedModel:
+    """Train a reduced model on the converged samples of a snapshot dataset (an xarray
+    Dataset from ``snapshots.store.open_dataset``, or its path).
+
+    ``tol`` / ``size``: POD truncation of each block (energy left out / number of modes; a
+    pair (r_u, r_p) for sizes per block).  ``hyper``: ECSW of the cells to ``ecsw_tol``
+    (False: every cell with weight 1).  ``allow_stale``: accept a dataset computed by
+    another FOM revision (development only; the model records both fingerprints).
+    ``indices``: train on these dataset positions only (default: every converged sample)."""
+    from ..fom.bearing import BearingModel
+    from ..fom.qoi import cell_fields
+    from ..snapshots.store import open_dataset
+
+    t_start = time.perf_counter()
+    src = dataset if isinstance(dataset, str) else dataset.attrs.get("title", "dataset")
+    ds = open_dataset(dataset) if isinstance(dataset, str) else dataset
+    ok, interference, rec_fp, cur_fp = _training_samples(ds, allow_stale)
+    if indices is not None:
+        indices = np.asarray(indices, int)
+        bad = np.setdiff1d(indices, ok)
+        if bad.size:
+            raise ParameterError(f"training indices {bad.tolist()} are not converged samples of the dataset")
+        ok = indices
+    if size is not None and tol is not None and tol != DEFAULT_TOL:
+        raise ParameterError("give --tol or --size, not both")
+    if size is not None:
+        tol = None
+    level = str(ds.attrs.get("mesh_level", ""))
+    mat = _material_from_attrs(ds)
+    L, G = 1e-3, mat.shear_modulus
+    X = states_from_dataset(ds, ok, L, G)
+    ref = BearingModel(mat, BearingGeometry(width=W_REF, speed=1.0, interference=interference), level)
+    n_u = ref.space.n_u
+    if X.shape[0] != ref.n_dofs:
+        raise ParameterError(f"the dataset's fields have {X.shape[0]} DOFs, the {level} mesh {ref.n_dofs}")
+    su = sp = size
+    if isinstance(size, (tuple, list)):
+        su, sp = size
+    Vu, sv_u = pod(X[:n_u], tol, su)
+    Vp, sv_p = pod(X[n_u:], tol, sp)
+    ru, rp = Vu.shape[1], Vp.shape[1]
+    V = np.zeros((ref.n_dofs, ru + rp))
+    V[:n_u, :ru] = Vu
+    V[n_u:, ru:] = Vp
+    dirichlet = float(np.abs(V[ref.fixed]).max()) if ref.fixed.size else 0.0
+    if dirichlet > 1e-10:
+        raise RuntimeError(f"the POD basis does not vanish on the constrained DOFs ({dirichlet:.2e})")
+    V[ref.fixed] = 0.0
+    Qt = (V.T @ X).T  # (ns, r)
+    # contact band: the lubricating facets of the film zone (the penalty pressure elsewhere is
+    # checked negligible on the training states)
+    band = np.flatnonzero(np.isin(ref.ls.facets, ref.film_surface.facets))
+    off = np.setdiff1d(np.arange(ref.ls.n_facets), band)
+    off_load = max(float((ref.law(ref.contact.gap(X[:, j]))[0][off] * ref.ls.dA[off]).sum()) for j in range(X.shape[1]))
+    n_cells = ref.space.n_elements
+    data_all = extract(ref, np.arange(n_cells), np.arange(ref.film_surface.n_facets), band)
+    k = np.asarray(ds["kappa"].values, float)
+    w = np.asarray(ds["width"].values, float)
+    om = np.asarray(ds["speed"].values, float)
+    scaled = scaled_parameters(k[ok], w[ok], om[ok], (np.zeros(3), np.ones(3)))
+    lo, hi = scaled.min(axis=0), scaled.max(axis=0)
+    zs = (scaled - lo) / np.where(hi > lo, hi - lo, 1.0)
+    rows, rhs = [], []
+    vm_cells = set()
+    score = np.zeros(ref.space.n_p)
+    bar = _bar(progress, len(ok), "train-rom: element contributions")
+    from ..fom.assembly import assemble_vector
+
+    for j, i in enumerate(ok):
+        sb = SampledBearing(data_all, mat.replace(kappa=float(k[i])),
+                            BearingGeometry(width=float(w[i]), speed=float(om[i]), interference=interference),
+                            ref.options, float(w[i]))
+        g = sb.space.global_dofs(n_u)
+        Vl = V[g]
+        op = ReducedOperator(sb, Vl, {"cells": np.ones(n_cells)})
+        d = np.linalg.norm(zs - zs[j], axis=1)
+        d[j] = np.inf
+        nn = int(np.argmin(d)) if len(ok) > 1 else j
+        states = [Qt[j]] + ([Qt[j] + perturbation * (Qt[nn] - Qt[j])] if perturbation > 0 else [])
+        for q in states:
+            xl = Vl @ q
+            Gi = op.element_contributions("cells", xl)  # (E, r)
+            for blk in (slice(0, ru), slice(ru, ru + rp)):
+                Gb = Gi[:, blk].T
+                bb = Gb.sum(axis=1)
+                nb = np.linalg.norm(bb)
+                scale = 1.0 / nb if nb > 0 else 0.0
+                rows.append(Gb * scale)
+                rhs.append(bb * scale)
+        # von Mises peaks of the true state; residual of the projected state per vertex
+        xtrue = X[g, j]
+        _, vm = cell_fields(sb, xtrue)
+        top = np.argsort(vm.max(axis=1))[-vm_per_state:]
+        vm_cells.update(int(c) for c in top)
+        xl = Vl @ Qt[j]
+        rl = np.zeros(g.size)
+        for name, t in sb.terms.items():
+            Re, _ = t.local(xl, None, None, False)
+            rl += assemble_vector(g.size, sb.local_dofs(name), Re)
+        rg = np.zeros(ref.n_dofs)
+        rg[g] = rl
+        rg[ref.fixed] = 0.0
+        ru_v = np.linalg.norm(rg[:n_u].reshape(-1, 3)[: ref.space.n_p], axis=1)
+        score = np.maximum(score, ru_v + np.abs(rg[n_u:]))
+        if bar is not None:
+            bar.update()
+    if bar is not None:
+        bar.close()
+    ecsw_info = {"tolerance": None, "residual": 0.0, "states": len(rhs) // 2}
+    if hyper:
+        Gm = np.vstack(rows)
+        bv = np.concatenate(rhs)
+        del rows
+        bar = _bar(progress, None, "train-rom: ECSW (NNLS)")
+
+        def prog(it, nact, rel):
+            if bar is not None:
+                bar.set_postfix_str(f"{nact} cells, residual {rel:.2e}")
+                bar.update()
+
+        t0 = time.perf_counter()
+        xi, rel = nnls_tolerance(Gm, bv, ecsw_tol, max_active=max_active, progress=prog)
+        if bar is not None:
+            bar.close()
+        ecsw_info = {"tolerance": ecsw_tol, "residual": rel, "states": len(bv) // (ru + rp) if ru + rp else 0,
+                     "rows": int(Gm.shape[0]), "seconds": time.perf_counter() - t0}
+        del Gm
+    else:
+        xi = np.ones(n_cells)
+    ind_v = np.argsort(score)[-indicator_vertices:] if indicator_vertices > 0 else np.zeros(0, int)
+    pv = ref.space.basis_p.element_dofs  # (4, E)
+    patch = np.flatnonzero(np.isin(pv, ind_v).any(axis=0))
+    cells = np.union1d(np.union1d(np.flatnonzero(xi > 0), np.array(sorted(vm_cells), int)), patch)
+    data = extract(ref, cells, np.arange(ref.film_surface.n_facets), band)
+    data["cell_weight"] = xi[cells]
+    data["cell_vm"] = np.isin(cells, list(vm_cells)).astype(float)
+    data["cell_indicator"] = np.isin(cells, patch).astype(float)
+    data["film_weight"] = np.ones(ref.film_surface.n_facets)
+    data["contact_weight"] = np.ones(band.size)
+    ind_dofs = np.concatenate([(3 * ind_v[:, None] + np.arange(3)).ravel(), n_u + ind_v])
+    ind_dofs = np.setdiff1d(ind_dofs, ref.fixed)
+    from .qoi import surface_tensors
+
+    arrays = {f"s_{key}": val for key, val in data.items()}
+    arrays.update(surface_tensors(ref, Vu, Vp))
+    P = ref.mesh.p
+    arrays.update({
+        "V": V, "sv_u": sv_u, "sv_p": sv_p, "train_q": np.ascontiguousarray(Qt),
+        "train_sample": np.asarray(ds["sample"].values)[ok].astype(np.int64),
+        "train_kappa": k[ok], "train_width": w[ok], "train_speed": om[ok], "param_lo": lo, "param_hi": hi,
+        "indicator_dofs": np.sort(ind_dofs).astype(np.int64),
+        "vertex_theta": np.arctan2(P[0], P[1]), "vertex_r": np.hypot(P[0], P[1]) * L,
+        "vertex_zeta": P[2] / (W_REF / 2.0 / L),
+    })
+    opt = dataclasses.asdict(ref.options)
+    meta = {
+        "material": mat.to_dict(), "interference": interference, "options": opt, "mesh_level": level,
+        "fom_source_sha256": cur_fp, "dataset_fom_source_sha256": rec_fp,
+        "dataset_mesh_sha256": str(ds.attrs.get("mesh_sha256", "unrecorded")), "dataset": str(src),
+        "tol": tol, "size": size if not isinstance(size, tuple) else list(size), "hyper": bool(hyper),
+        "ecsw": ecsw_info, "r_u": ru, "r_p": rp, "n_u": n_u, "n_dofs": int(ref.n_dofs),
+        "n_cells": n_cells, "n_film_facets": int(ref.film_surface.n_facets), "n_ls_facets": int(ref.ls.n_facets),
+        "atol": 1e-9, "n_train": int(len(ok)), "contact_load_off_band": off_load,
+        "dirichlet_max": dirichlet, "w_ref": W_REF,
+        "train_projection_error": {"u": float(projection_error(Vu, X[:n_u]).max()),
+                                   "p": float(projection_error(Vp, X[n_u:]).max())},
+        "offline_seconds": time.perf_counter() - t_start,
+    }
+    return ReducedModel(meta, arrays)

@@ -1,0 +1,124 @@
+"""The reduced model's additions to the shared validation report (``porosurrogate validate``)."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ..params import ParameterError
+
+ERROR_FOR_INDICATOR = "max over the main QoIs (each load, total load, peak pressure) of the relative error"
+
+
+def spearman(a, b) -> float:
+    """Spearman rank correlation (average ranks for ties)."""
+    from scipy.stats import spearmanr
+
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    if a.size < 3:
+        return float("nan")
+    return float(spearmanr(a, b).statistic)
+
+
+def check_dataset(model, ds):
+    level = str(ds.attrs.get("mesh_level", ""))
+    if level != model.meta["mesh_level"]:
+        raise ParameterError(f"the dataset's mesh level is {level!r}, the reduced model's "
+                             f"{model.meta['mesh_level']!r}")
+    if "u" not in ds.variables:
+        raise ParameterError("the dataset has no fields (u, p): the reduced model's field errors need them")
+
+
+def field_errors(model, ds, indices, solutions) -> dict:
+    """Relative (nodal Euclidean) errors of the reconstructed p and u at the dataset samples."""
+    ep, eu = [], []
+    for i, s in zip(indices, solutions):
+        f = s.fields()
+        p, u = np.asarray(ds["p"].values[i], float), np.asarray(ds["u"].values[i], float)
+        ep.append(np.linalg.norm(f["p"] - p) / max(np.linalg.norm(p), 1e-300))
+        eu.append(np.linalg.norm(f["u"] - u) / max(np.linalg.norm(u), 1e-300))
+    return {"p": np.array(ep), "u": np.array(eu)}
+
+
+def validation_extras(model, ds, indices, rel_errors: dict, fom: bool = False) -> dict:
+    """The added keys of the issue (see ``ReducedModel.validation_extras``)."""
+    from .model import QOI_MAIN
+
+    check_dataset(model, ds)
+    indices = np.asarray(indices, int)
+    sols = getattr(model, "last_solutions_", None)
+    if sols is None or len(sols) != indices.size:
+        k = ds["kappa"].values[indices]
+        model.predict(k, ds["width"].values[indices], ds["speed"].values[indices])
+        sols = model.last_solutions_
+    online = np.array([s.online_time for s in sols])
+    fom_rec = np.asarray(ds["wall_time"].values, float)[indices]
+    fe = field_errors(model, ds, indices, sols)
+    true_err = np.max(np.vstack([np.abs(np.asarray(rel_errors[n], float)) for n in QOI_MAIN if n in rel_errors]),
+                      axis=0) if any(n in rel_errors for n in QOI_MAIN) else fe["p"]
+    ind = np.array([s.error_indicator for s in sols])
+    split = {k: float(np.median([s.timing[k] for s in sols])) for k in sols[0].timing}
+    out = {
+        "online_time": float(np.median(online)), "online_time_max": float(online.max()),
+        "online_time_split": split,
+        "fom_time": float(np.median(fom_rec)), "speedup": float(np.median(fom_rec) / np.median(online)),
+        "field_rel_l2": {"p": float(np.median(fe["p"])), "u": float(np.median(fe["u"]))},
+        "field_rel_l2_max": {"p": float(fe["p"].max()), "u": float(fe["u"].max())},
+        "field_rel_l2_per_point": {"p": fe["p"].tolist(), "u": fe["u"].tolist()},
+        "field_norm": "nodal Euclidean (relative l2 over the P1 vertices for p, the P2 nodes for u)",
+        "indicator_rank_correlation": spearman(ind, true_err),
+        "indicator_rank_correlation_field_p": spearman(ind, fe["p"]),
+        "indicator_against": ERROR_FOR_INDICATOR,
+        "error_indicator": ind.tolist(),
+        "newton_iterations": [int(s.newton["iterations"]) for s in sols],
+        "sampled_elements": model.sampled_elements, "reduced_dimension": model.reduced_dimension,
+        "basis": {"u": model.r_u, "p": model.r_p},
+    }
+    if fom:
+        out.update(fom_resolve(model, ds, indices, online))
+    return out
+
+
+def fom_resolve(model, ds, indices, online) -> dict:
+    """Re-solve the full model at each point in this process: cold (the start-up procedure)
+    and from the nearest training sample's state (reconstructed from the basis exactly: the
+    training states lie in its span up to the POD tolerance)."""
+    from ..fom.bearing import solve_bearing
+    from ..params import BearingGeometry
+
+    import os
+
+    cold, seeded = [], []
+    train = None
+    src = model.meta.get("dataset", "")
+    if isinstance(src, str) and os.path.isfile(src):
+        from ..snapshots.store import open_dataset
+
+        train = open_dataset(src)
+    for i in indices:
+        k, w, om = (float(ds[c].values[i]) for c in ("kappa", "width", "speed"))
+        mat = model.material.replace(kappa=k)
+        geo = BearingGeometry(width=w, speed=om, interference=model.interference)
+        t0 = time.perf_counter()
+        solve_bearing(mat, geo, mesh=model.meta["mesh_level"], options=model.options)
+        cold.append(time.perf_counter() - t0)
+        j = model.nearest(k, w, om)
+        if train is not None:  # the nearest training sample's stored state
+            from .basis import states_from_dataset
+
+            pos = int(np.flatnonzero(np.asarray(train["sample"].values) == model.arrays["train_sample"][j])[0])
+            x0 = states_from_dataset(train, [pos], model.length, model.stress)[:, 0]
+        else:  # its reconstruction from the basis
+            x0 = model.V @ model.arrays["train_q"][j]
+        from types import SimpleNamespace
+
+        init = SimpleNamespace(x=x0, kappa=float(model.arrays["train_kappa"][j]))
+        t0 = time.perf_counter()
+        solve_bearing(mat, geo, mesh=model.meta["mesh_level"], options=model.options, initial=init)
+        seeded.append(time.perf_counter() - t0)
+    on = float(np.median(online))
+    return {"fom_cold_time": float(np.median(cold)), "speedup_cold": float(np.median(cold)) / on,
+            "fom_seeded_time": float(np.median(seeded)), "speedup_seeded": float(np.median(seeded)) / on,
+            "fom_cold_times": cold, "fom_seeded_times": seeded,
+            "fom_seed": "training dataset state" if train is not None else "training state reconstructed from the basis"}

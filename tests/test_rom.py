@@ -1,0 +1,213 @@
+"""The POD-Galerkin reduced model (porosurrogate.rom): projection, ECSW, reduced Newton, files."""
+
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from porosurrogate.params import BearingGeometry, ParameterError
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+TRAIN = os.path.join(HERE, "..", "datasets", "bearing_train.nc")
+
+
+@pytest.fixture(scope="module")
+def train_ds():
+    from porosurrogate.snapshots.store import open_dataset
+
+    if not os.path.isfile(TRAIN):
+        pytest.skip("datasets/bearing_train.nc is missing")
+    return open_dataset(TRAIN)
+
+
+@pytest.fixture(scope="module")
+def few(train_ds):
+    """Five converged training samples (positions in the dataset)."""
+    return np.flatnonzero(train_ds["status"].values == 0)[:5]
+
+
+@pytest.fixture(scope="module")
+def rom(train_ds, few):
+    from porosurrogate.rom import train_rom
+
+    return train_rom(train_ds, tol=1e-6, hyper=True, progress=False, allow_stale=True, indices=few,
+                     ecsw_tol=1e-3)
+
+
+def _full_model(rom, kappa, width, speed):
+    return rom.full_model(width, speed, kappa)
+
+
+def test_basis_vanishes_on_dirichlet_dofs(rom):
+    from porosurrogate.fom.bearing import BearingModel
+
+    assert rom.meta["dirichlet_max"] < 1e-10
+    fm = BearingModel(rom.material, BearingGeometry(width=3e-3, speed=1.0, interference=rom.interference), "coarse")
+    assert np.abs(rom.V[fm.fixed]).max() == 0.0
+    # orthonormal blocks
+    np.testing.assert_allclose(rom.V.T @ rom.V, np.eye(rom.reduced_dimension), atol=1e-10)
+
+
+def test_projection_of_full_residual_equals_unreduced_reduced_residual(rom):
+    """V^T r(V q) and V^T K V of the full model at a width other than the reference equal the
+    reduced operator on every element with weight 1 (the sampled geometry mapped to the width)."""
+    from porosurrogate.rom.reduced import ReducedOperator
+    from porosurrogate.rom.sampled import SampledBearing, extract
+
+    kappa, width, speed = 3e-15, 5.3e-3, 0.7
+    fm = _full_model(rom, kappa, width, speed)
+    ref = rom.full_model(2e-3, 1.0, 1e-14)
+    band = np.flatnonzero(np.isin(ref.ls.facets, ref.film_surface.facets))
+    data = extract(ref, np.arange(ref.space.n_elements), np.arange(ref.film_surface.n_facets), band)
+    sb = SampledBearing(data, rom.material.replace(kappa=kappa),
+                        BearingGeometry(width=width, speed=speed, interference=rom.interference), rom.options, width)
+    g = sb.space.global_dofs(fm.space.n_u)
+    op = ReducedOperator(sb, rom.V[g], {"cells": np.ones(ref.space.n_elements), "film": np.ones(band.size),
+                                        "contact": np.ones(band.size)})
+    q = rom.arrays["train_q"][1] * 1.01 + 1e-3 * np.linspace(-1, 1, rom.reduced_dimension)
+    r_hat, K_hat = op.evaluate(q)
+    x = rom.V @ q
+    r, K = fm.problem.evaluate(x)
+    # the contact is evaluated on the film-zone band only: off it the penalty pressure is ~1e-270
+    Vf = rom.V[fm.problem.free]
+    np.testing.assert_allclose(r_hat, rom.V.T @ r, rtol=0, atol=1e-11 * np.abs(rom.V.T @ r).max())
+    np.testing.assert_allclose(K_hat, Vf.T @ (K @ Vf), rtol=0, atol=1e-11 * np.abs(K_hat).max())
+
+
+def test_ecsw_weights_reproduce_training_reduced_residuals(rom, train_ds, few):
+    """The sampled cells with their weights reproduce the exact projected cell residual of the
+    training states (normalised per state and block as in the fit) to the fit tolerance."""
+    from porosurrogate.rom.reduced import ReducedOperator
+
+    ru = rom.r_u
+    num = den = 0.0
+    for j, i in enumerate(few):
+        k, w, om = (float(train_ds[c].values[i]) for c in ("kappa", "width", "speed"))
+        sb, op = rom.operator(k, w, om)
+        q = rom.arrays["train_q"][j]
+        x = op.state(q)
+        Gs = op.element_contributions("cells", x)  # sampled cells only (weight 1 each)
+        hyper = (rom.sample_data["cell_weight"][:, None] * Gs).sum(axis=0)
+        # exact: every cell, from an unreduced operator over the same (training) state
+        exact = _exact_cells(rom, k, w, om, q)
+        for blk in (slice(0, ru), slice(ru, None)):
+            nb = np.linalg.norm(exact[blk])
+            num += (np.linalg.norm(hyper[blk] - exact[blk]) / nb) ** 2
+            den += 1.0
+    assert rom.meta["ecsw"]["residual"] <= 1e-3
+    # the fit also had the perturbed states: on the converged ones alone the error is of the same order
+    assert np.sqrt(num) <= 3e-3 * np.sqrt(den)
+
+
+def _exact_cells(rom, k, w, om, q):
+    from porosurrogate.rom.reduced import ReducedOperator
+    from porosurrogate.rom.sampled import SampledBearing, extract
+
+    cache = rom.__dict__.setdefault("_test_all_cells", {})
+    if "data" not in cache:
+        ref = rom.full_model(2e-3, 1.0, 1e-14)
+        band = np.flatnonzero(np.isin(ref.ls.facets, ref.film_surface.facets))
+        cache["data"] = extract(ref, np.arange(ref.space.n_elements), np.arange(ref.film_surface.n_facets), band)
+    data = cache["data"]
+    sb = SampledBearing(data, rom.material.replace(kappa=k), BearingGeometry(width=w, speed=om,
+                                                                            interference=rom.interference),
+                        rom.options, w)
+    g = sb.space.global_dofs(rom.n_u)
+    op = ReducedOperator(sb, rom.V[g], {"cells": np.ones(data["cell_index"].size)})
+    return op.element_contributions("cells", op.state(q)).sum(axis=0)
+
+
+def test_all_snapshots_in_basis_reproduce_a_training_sample(train_ds, few):
+    """Every snapshot in the basis, no hyper-reduction: the reduced solve at a training point,
+    started from another training sample, lands on the stored solution."""
+    from porosurrogate.rom import train_rom
+
+    rom = train_rom(train_ds, size=len(few), hyper=False, progress=False, allow_stale=True, indices=few,
+                    indicator_vertices=5)
+    i = few[2]
+    k, w, om = (float(train_ds[c].values[i]) for c in ("kappa", "width", "speed"))
+    sol = rom.solve(k, w, om, start=0)
+    assert sol.newton["history"][-1] <= rom.meta["atol"] * 1e3
+    f = sol.fields()
+    p, u = train_ds["p"].values[i], train_ds["u"].values[i]
+    assert np.linalg.norm(f["p"] - p) / np.linalg.norm(p) < 1e-6
+    assert np.linalg.norm(f["u"] - u) / np.linalg.norm(u) < 1e-6
+    for name in ("fluid_load_bs", "solid_load_bs", "fluid_load_ls", "solid_load_ls", "total_load", "peak_pressure"):
+        ref = float(train_ds[name].values[i])
+        assert abs(sol.qoi[name] - ref) <= 1e-5 * abs(ref) + 1e-9, name
+
+
+def test_reduced_qois_match_full_qois_of_the_reconstructed_state(rom, train_ds):
+    """The mesh-free QoIs equal fom.qoi.compute_qoi of the reconstructed state."""
+    from porosurrogate.fom.qoi import compute_qoi
+
+    k, w, om = 2e-15, 4.1e-3, 1.3
+    sol = rom.solve(k, w, om)
+    fm = _full_model(rom, k, w, om)
+    q = compute_qoi(fm, sol.state())
+    for name in ("fluid_load_bs", "solid_load_bs", "fluid_load_ls", "solid_load_ls", "total_load", "peak_pressure",
+                 "min_pressure", "min_gap", "backing_reaction", "peak_pressure_z"):
+        assert sol.qoi[name] == pytest.approx(q[name], rel=1e-9, abs=1e-14), name
+    assert sol.qoi["peak_von_mises"] <= q["peak_von_mises"] * (1 + 1e-12)
+    assert sol.qoi["peak_von_mises"] >= 0.9 * q["peak_von_mises"]
+
+
+def test_save_load_roundtrip_and_refusals(rom, tmp_path):
+    from porosurrogate.rom import load_rom
+
+    path = str(tmp_path / "rom.nc")
+    rom.save(path)
+    back = load_rom(path)
+    a = rom.solve(1e-14, 3e-3, 1.0)
+    b = back.solve(1e-14, 3e-3, 1.0)
+    assert a.qoi == b.qoi
+    np.testing.assert_array_equal(a.q, b.q)
+    # truncated
+    raw = open(path, "rb").read()
+    bad = tmp_path / "trunc.nc"
+    bad.write_bytes(raw[: len(raw) // 2])
+    with pytest.raises(ParameterError):
+        load_rom(str(bad))
+    # edited array content (same shapes): refused by the content hash
+    import netCDF4
+
+    edited = tmp_path / "edited.nc"
+    edited.write_bytes(raw)
+    with netCDF4.Dataset(str(edited), "a") as nc:
+        nc.variables["s_cell_weight"][0] = 123.0
+    with pytest.raises(ParameterError, match="content"):
+        load_rom(str(edited))
+    # another FOM version
+    other = type(rom)(dict(rom.meta, fom_source_sha256="0" * 64), dict(rom.arrays))
+    op = str(tmp_path / "other.nc")
+    other.save(op)
+    with pytest.raises(ParameterError, match="FOM version"):
+        load_rom(op)
+    # a snapshot dataset is not a reduced model
+    with pytest.raises(ParameterError, match="not a porosurrogate reduced model"):
+        load_rom(TRAIN)
+    with pytest.raises(ParameterError, match="does not exist"):
+        load_rom(str(tmp_path / "missing.nc"))
+
+
+@pytest.mark.parametrize("kappa,width,speed", [(-1e-14, 3e-3, 1.0), (float("nan"), 3e-3, 1.0),
+                                               (1e-14, 20e-3, 1.0), (1e-14, 3e-3, 0.0)])
+def test_bad_input(rom, kappa, width, speed):
+    with pytest.raises(ParameterError):
+        rom.solve(kappa, width, speed)
+
+
+def test_cli_errors_are_one_line_exit_2(tmp_path):
+    env = dict(os.environ)
+    cmd = [sys.executable, "-m", "porosurrogate.cli", "rom", "--model", str(tmp_path / "none.nc"),
+           "--kappa", "1e-14", "--width", "3e-3", "--speed", "1"]
+    p = subprocess.run(cmd, capture_output=True, text=True, env=env)
+    assert p.returncode == 2
+    assert len(p.stderr.strip().splitlines()) == 1 and "does not exist" in p.stderr
+    cmd = [sys.executable, "-m", "porosurrogate.cli", "train-rom", "--dataset", TRAIN, "--tol", "2",
+           "--out", str(tmp_path / "r.nc")]
+    p = subprocess.run(cmd, capture_output=True, text=True, env=env)
+    assert p.returncode == 2 and "--tol" in p.stderr
+    assert not (tmp_path / "r.nc").exists()
