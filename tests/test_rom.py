@@ -74,6 +74,11 @@ def test_projection_of_full_residual_equals_unreduced_reduced_residual(rom):
     Vf = rom.V[fm.problem.free]
     np.testing.assert_allclose(r_hat, rom.V.T @ r, rtol=0, atol=1e-11 * np.abs(rom.V.T @ r).max())
     np.testing.assert_allclose(K_hat, Vf.T @ (K @ Vf), rtol=0, atol=1e-11 * np.abs(K_hat).max())
+    # the block-diagonal contraction (what the online solve uses) is the same
+    opb = ReducedOperator(sb, rom.V[g], op.weights, r_u=rom.r_u)
+    rb, Kb = opb.evaluate(q)
+    np.testing.assert_allclose(rb, r_hat, rtol=0, atol=1e-13 * np.abs(r_hat).max())
+    np.testing.assert_allclose(Kb, K_hat, rtol=0, atol=1e-13 * np.abs(K_hat).max())
 
 
 def test_ecsw_weights_reproduce_training_reduced_residuals(rom, train_ds, few):

@@ -113,6 +113,9 @@ class ReducedModel:
         self.V_loc = np.ascontiguousarray(self.V[self.local_global])
         self.arrays["Vp_vertices"] = np.ascontiguousarray(self.V[self.n_u:, self.r_u:])
         self.vm_cells_local = np.flatnonzero(self.sample_data["cell_vm"] > 0)
+        # one evaluation now, so the kernels' compiled code is loaded before any timed solve
+        _, op = self.operator(a["train_kappa"][0], a["train_width"][0], a["train_speed"][0])
+        op.evaluate(a["train_q"][0])
         self.indicator_rows = np.searchsorted(self.local_global, a["indicator_dofs"])
         if not np.array_equal(self.local_global[self.indicator_rows], a["indicator_dofs"]):
             raise ParameterError("reduced model: indicator DOFs outside the sampled elements (inconsistent file)")
@@ -146,12 +149,20 @@ class ReducedModel:
         sb = SampledBearing(self.sample_data, mat, geo, self.options, float(width))
         w = self.sample_data
         op = ReducedOperator(sb, self.V_loc, {"cells": w["cell_weight"], "film": w["film_weight"],
-                                              "contact": w["contact_weight"]})
+                                              "contact": w["contact_weight"]}, r_u=self.r_u)
         return sb, op
 
     def nearest(self, kappa, width, speed) -> int:
         z = scaled_parameters([kappa], [width], [speed], self.bounds)[0]
         return int(np.argmin(np.linalg.norm(self.train_scaled - z, axis=1)))
+
+    def blended_start(self, kappa, width, speed, k: int = 4) -> np.ndarray:
+        """Inverse-distance (squared) blend of the k nearest training states' coordinates."""
+        z = scaled_parameters([kappa], [width], [speed], self.bounds)[0]
+        d = np.linalg.norm(self.train_scaled - z, axis=1)
+        near = np.argsort(d)[:k]
+        w = 1.0 / np.maximum(d[near], 1e-12) ** 2
+        return (w[:, None] * self.arrays["train_q"][near]).sum(axis=0) / w.sum()
 
     def indicator(self, sb, x_loc) -> float:
         """Norm of the full model's residual on the indicator DOFs (their element patches are
@@ -192,6 +203,14 @@ class ReducedModel:
         sb, op = self.operator(kappa, width, speed)
         i0 = self.nearest(kappa, width, speed) if start is None else int(start)
         q0 = self.arrays["train_q"][i0]
+        if start is None:
+            # a blend of the nearest training states (inverse-distance weights in the scaled
+            # parameter space) when its reduced residual is smaller than the nearest state's
+            qb = self.blended_start(kappa, width, speed)
+            r0 = np.linalg.norm(op.evaluate(q0, want_matrix=False)[0])
+            rb = np.linalg.norm(op.evaluate(qb, want_matrix=False)[0])
+            if np.isfinite(rb) and rb < r0:
+                q0 = qb
         label = f"reduced solve kappa={kappa:.3e} m^2 width={width:.4g} m speed={speed:.4g} rad/s"
         steps = 1
         try:

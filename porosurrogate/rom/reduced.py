@@ -21,12 +21,17 @@ import numpy as np
 class ReducedOperator:
     """Reduced residual / tangent of a ``SampledBearing`` in the basis ``V_loc`` (n_local, r).
 
-    ``weights``: {term name: (n_el,) weights} (a zero weight skips the element)."""
+    ``weights``: {term name: (n_el,) weights} (a zero weight skips the element).  ``r_u``:
+    the number of displacement modes (V = blockdiag(V_u, V_p): the element bases are
+    block-diagonal too, and the contraction uses the blocks; None = treat V as dense)."""
 
-    def __init__(self, sampled, V_loc: np.ndarray, weights: dict):
+    N_U_LOCAL = {"cells": 30, "film": 18, "contact": 18}
+
+    def __init__(self, sampled, V_loc: np.ndarray, weights: dict, r_u: int | None = None):
         self.sampled = sampled
         self.V = np.ascontiguousarray(V_loc)
         self.r = V_loc.shape[1]
+        self.r_u = r_u
         self.weights = {k: np.asarray(w, float) for k, w in weights.items()}
         self.Ve = {}
         self.active = {}
@@ -34,7 +39,12 @@ class ReducedOperator:
             act = np.flatnonzero(w != 0.0)
             self.active[name] = act
             dofs = sampled.local_dofs(name)[act]
-            self.Ve[name] = np.ascontiguousarray(self.V[dofs])  # (n_act, n_loc, r)
+            if r_u is None:
+                self.Ve[name] = np.ascontiguousarray(self.V[dofs])  # (n_act, n_loc, r)
+            else:
+                m = self.N_U_LOCAL[name]
+                self.Ve[name] = (np.ascontiguousarray(self.V[dofs[:, :m], :r_u]),
+                                 np.ascontiguousarray(self.V[dofs[:, m:], r_u:]))
         self.timing = {"kernels": 0.0, "projection": 0.0}
 
     def state(self, q: np.ndarray) -> np.ndarray:
@@ -59,14 +69,32 @@ class ReducedOperator:
         t1 = time.perf_counter()
         r = np.zeros(self.r)
         K = np.zeros((self.r, self.r)) if want_matrix else None
+        ein = lambda spec, a, b: np.einsum(spec, a, b, optimize=True)  # noqa: E731
+        # (np.matmul on stacks of small matrices measured 30x slower than einsum here)
         for name, (Re, Ke) in parts.items():
-            Ve = self.Ve[name]
-            n, m, rr = Ve.shape
-            r += Ve.reshape(n * m, rr).T @ Re.reshape(n * m)
+            if self.r_u is None:
+                Ve = self.Ve[name]
+                n, m, rr = Ve.shape
+                r += Ve.reshape(n * m, rr).T @ Re.reshape(n * m)
+                if want_matrix:
+                    KV = ein("eij,ejr->eir", Ke, Ve)
+                    K += Ve.reshape(n * m, rr).T @ KV.reshape(n * m, rr)
+                continue
+            Vu, Vp = self.Ve[name]
+            n, mu, ru = Vu.shape
+            mp, rp = Vp.shape[1], Vp.shape[2]
+            cu, cp = slice(0, ru), slice(ru, self.r)
+            Vu2 = Vu.reshape(n * mu, ru)
+            r[cu] += Vu2.T @ Re[:, :mu].reshape(n * mu)
+            if mp:
+                Vp2 = Vp.reshape(n * mp, rp)
+                r[cp] += Vp2.T @ Re[:, mu:].reshape(n * mp)
             if want_matrix:
-                KV = np.einsum("eij,ejr->eir", Ke, Ve, optimize=True)  # (n, m, r); np.matmul on stacks
-                # of small matrices measured 30x slower here
-                K += Ve.reshape(n * m, rr).T @ KV.reshape(n * m, rr)
+                K[cu, cu] += Vu2.T @ ein("eij,ejr->eir", Ke[:, :mu, :mu], Vu).reshape(n * mu, ru)
+                if mp:
+                    K[cu, cp] += Vu2.T @ ein("eij,ejr->eir", Ke[:, :mu, mu:], Vp).reshape(n * mu, rp)
+                    K[cp, cu] += Vp2.T @ ein("eij,ejr->eir", Ke[:, mu:, :mu], Vu).reshape(n * mp, ru)
+                    K[cp, cp] += Vp2.T @ ein("eij,ejr->eir", Ke[:, mu:, mu:], Vp).reshape(n * mp, rp)
         t2 = time.perf_counter()
         self.timing["kernels"] += t1 - t0
         self.timing["projection"] += t2 - t1
@@ -77,6 +105,6 @@ class ReducedOperator:
         (weight 1 each): the columns of the ECSW system."""
         t = self.sampled.terms[name]
         n_el = self.sampled.local_dofs(name).shape[0]
-        Re, _ = t.local(x_loc, np.arange(n_el), np.ones(n_el), False)
+        Re, _ = t.local(x_loc, None, np.ones(n_el), False)
         Vall = self.V[self.sampled.local_dofs(name)]  # (n_el, n_loc, r)
-        return np.einsum("emr,em->er", Vall, Re)
+        return np.einsum("emr,em->er", Vall, Re, optimize=True)

@@ -56,7 +56,7 @@ def _bar(progress, total, desc):
 def train_rom(dataset, tol: float | None = DEFAULT_TOL, size=None, hyper: bool = True, progress: bool = True,
               ecsw_tol: float = DEFAULT_ECSW_TOL, allow_stale: bool = False, indicator_vertices: int = 40,
               vm_per_state: int = 4, perturbation: float = 0.25, max_active: int | None = None,
-              indices=None) -> ReducedModel:
+              indices=None, max_rows: int = 9000) -> ReducedModel:
     """Train a reduced model on the converged samples of a snapshot dataset (an xarray
     Dataset from ``snapshots.store.open_dataset``, or its path).
 
@@ -64,7 +64,11 @@ def train_rom(dataset, tol: float | None = DEFAULT_TOL, size=None, hyper: bool =
     pair (r_u, r_p) for sizes per block).  ``hyper``: ECSW of the cells to ``ecsw_tol``
     (False: every cell with weight 1).  ``allow_stale``: accept a dataset computed by
     another FOM revision (development only; the model records both fingerprints).
-    ``indices``: train on these dataset positions only (default: every converged sample)."""
+    ``indices``: train on these dataset positions only (default: every converged sample).
+    ECSW training states: every converged snapshot's projection V V^T x_i, and for as many
+    samples as ``max_rows`` (rows of the NNLS system, r per state) allows, the state a
+    fraction ``perturbation`` of the way to its nearest neighbour's (an off-manifold state
+    like a Newton iterate)."""
     from ..fom.bearing import BearingModel
     from ..fom.qoi import cell_fields
     from ..snapshots.store import open_dataset
@@ -119,6 +123,8 @@ def train_rom(dataset, tol: float | None = DEFAULT_TOL, size=None, hyper: bool =
     lo, hi = scaled.min(axis=0), scaled.max(axis=0)
     zs = (scaled - lo) / np.where(hi > lo, hi - lo, 1.0)
     rows, rhs = [], []
+    n_pert = int(np.clip(max_rows // max(ru + rp, 1) - len(ok), 0, len(ok))) if perturbation > 0 else 0
+    pert = set(np.linspace(0, len(ok) - 1, n_pert).round().astype(int).tolist()) if n_pert else set()
     vm_cells = set()
     score = np.zeros(ref.space.n_p)
     bar = _bar(progress, len(ok), "train-rom: element contributions")
@@ -134,7 +140,7 @@ def train_rom(dataset, tol: float | None = DEFAULT_TOL, size=None, hyper: bool =
         d = np.linalg.norm(zs - zs[j], axis=1)
         d[j] = np.inf
         nn = int(np.argmin(d)) if len(ok) > 1 else j
-        states = [Qt[j]] + ([Qt[j] + perturbation * (Qt[nn] - Qt[j])] if perturbation > 0 else [])
+        states = [Qt[j]] + ([Qt[j] + perturbation * (Qt[nn] - Qt[j])] if j in pert else [])
         for q in states:
             xl = Vl @ q
             Gi = op.element_contributions("cells", xl)  # (E, r)
@@ -181,6 +187,7 @@ def train_rom(dataset, tol: float | None = DEFAULT_TOL, size=None, hyper: bool =
         if bar is not None:
             bar.close()
         ecsw_info = {"tolerance": ecsw_tol, "residual": rel, "states": len(bv) // (ru + rp) if ru + rp else 0,
+                     "perturbed_states": len(pert),
                      "rows": int(Gm.shape[0]), "seconds": time.perf_counter() - t0}
         del Gm
     else:
@@ -225,3 +232,44 @@ def train_rom(dataset, tol: float | None = DEFAULT_TOL, size=None, hyper: bool =
         "offline_seconds": time.perf_counter() - t_start,
     }
     return ReducedModel(meta, arrays)
+
+
+def truncated(rom: ReducedModel, r_u: int, r_p: int) -> ReducedModel:
+    """The model on the first r_u / r_p modes of each block, with the same sampled elements and
+    weights (an ECSW fit on a basis also fits its leading sub-basis: its rows are a subset of
+    the fitted ones).  For error-against-size studies."""
+    if not (1 <= r_u <= rom.r_u and 1 <= r_p <= rom.r_p):
+        raise ParameterError(f"truncation ({r_u}, {r_p}) outside 1 ... ({rom.r_u}, {rom.r_p})")
+    a = dict(rom.arrays)
+    cols = np.concatenate([np.arange(r_u), rom.r_u + np.arange(r_p)])
+    a["V"] = np.ascontiguousarray(rom.V[:, cols])
+    a["train_q"] = np.ascontiguousarray(a["train_q"][:, cols])
+    for name in ("backing", "inflow", "outflow"):
+        a[f"qoi_{name}_grad"] = a[f"qoi_{name}_grad"][:r_u]
+        a[f"qoi_{name}_p"] = a[f"qoi_{name}_p"][:r_p]
+    meta = dict(rom.meta, r_u=int(r_u), r_p=int(r_p), size=[int(r_u), int(r_p)], tol=None,
+                truncated_from=[rom.r_u, rom.r_p])
+    return ReducedModel(meta, a)
+
+
+def unreduced(rom: ReducedModel) -> ReducedModel:
+    """The same basis without hyper-reduction: every cell with weight 1 (what --no-hyper trains)."""
+    from ..fom.bearing import BearingModel
+
+    mat = rom.material
+    ref = BearingModel(mat, BearingGeometry(width=W_REF, speed=1.0, interference=rom.interference),
+                       rom.meta["mesh_level"], rom.options)
+    old = rom.sample_data
+    n = ref.space.n_elements
+    band = old["contact_index"]
+    data = extract(ref, np.arange(n), old["film_index"], band)
+    data["cell_weight"] = np.ones(n)
+    for key in ("cell_vm", "cell_indicator"):
+        flag = np.zeros(n)
+        flag[old["cell_index"]] = old[key]
+        data[key] = flag
+    data["film_weight"], data["contact_weight"] = old["film_weight"], old["contact_weight"]
+    a = {k: v for k, v in rom.arrays.items() if not k.startswith("s_")}
+    a.update({f"s_{k}": v for k, v in data.items()})
+    meta = dict(rom.meta, hyper=False, ecsw={"tolerance": None, "residual": 0.0, "states": 0})
+    return ReducedModel(meta, a)
