@@ -9,7 +9,8 @@ wall times, with the time of `import numpy` in a fresh interpreter as the same-m
 baseline).  Accuracy table: median / max relative error and 95 % coverage per QoI for
 
 - ours: the shipped settings (mobility features, per-QoI Matérn-5/2 ARD + white noise, log/logit outputs);
-- ours with (log10 kappa, w, log10 Omega) features instead of the mobility group;
+- ours with (log10 kappa, w, log10 Omega) features instead of the mobility group, and with
+  the drainage group (log10 kappa/(Omega w^2), w, log10 Omega);
 - ours with one kernel shared by all QoIs (multi-output) instead of one GP per QoI;
 - plain: scikit-learn's GaussianProcessRegressor() with its default kernel on raw SI inputs and outputs;
 - plain-iso: a fitted isotropic RBF + white noise, normalize_y, on unit-cube (log10 kappa, w, log10 Omega), raw outputs.
@@ -156,6 +157,7 @@ def main():
     variants = {
         "ours (mobility)": model,
         "ours (log kappa)": Surrogate(features="log").fit(train),
+        "ours (drainage)": Surrogate(features="drainage").fit(train),
         "ours, one shared kernel": SharedKernelGP(model).fit(train),
         "plain (sklearn defaults, raw)": PlainGP(GaussianProcessRegressor, raw).fit(train),
         "plain-iso (RBF, unit cube)": PlainGP(iso, unit).fit(train),

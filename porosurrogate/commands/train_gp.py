@@ -18,9 +18,10 @@ def add_arguments(p):
                    help="dataset(s) of a finer mesh level: fit the multi-fidelity (co-kriging) model, whose "
                         "answers are calibrated to that level")
     p.add_argument("--out", required=True, metavar="MODEL.nc", help="model file to write (netCDF)")
-    p.add_argument("--features", default="mobility", choices=["mobility", "log"],
+    p.add_argument("--features", default="mobility", choices=["mobility", "log", "drainage"],
                    help="inputs: mobility = (log10 kappa/Omega, w, log10 Omega), log = (log10 kappa, w, "
-                        "log10 Omega), each scaled to [0, 1] by the design bounds (default mobility)")
+                        "log10 Omega), drainage = (log10 kappa/(Omega w^2), w, log10 Omega), each scaled to "
+                        "[0, 1] by the design bounds (default mobility)")
     p.add_argument("--restarts", type=int, default=5, help="optimiser restarts per QoI (default 5)")
     p.add_argument("--seed", type=int, default=0, help="random state of the restarts (default 0)")
     p.add_argument("--json", metavar="PATH", help="write a summary as JSON; '-' for standard output")

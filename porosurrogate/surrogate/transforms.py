@@ -8,6 +8,9 @@ two feature sets, each scaled by the dataset's design bounds:
   mobility is k̂ = κG/(ηΩL²) (docs/theory.md), so at fixed material κ and Ω act mostly
   through κ/Ω; an axis-aligned (ARD) kernel can then give that group its own length scale.
   The κ/Ω axis spans [κ_lo/Ω_hi, κ_hi/Ω_lo].
+- ``"drainage"``: (log₁₀(κ/(Ω w²)), w, log₁₀Ω): the mobility over the square of the width,
+  the ratio of the rotation period to a drainage time w²/(kM) across the width to the
+  drained side walls.
 
 Outputs.  Each QoI is regressed in a latent variable z = T(y) with a Gaussian predictive
 N(m, s²), mapped back through T⁻¹.  T is monotone, so the 95 % interval is exactly
@@ -21,7 +24,7 @@ from __future__ import annotations
 import numpy as np
 
 Z95 = 1.959963984540054  # two-sided 95 % normal quantile
-FEATURES = ("log", "mobility")
+FEATURES = ("log", "mobility", "drainage")
 TRANSFORMS = ("identity", "log", "logit")
 
 _GH_X, _GH_W = np.polynomial.hermite_e.hermegauss(32)  # probabilists' Hermite: weight exp(-x^2/2)
@@ -40,6 +43,9 @@ def features(kappa, width, speed, bounds: dict, kind: str) -> np.ndarray:
     elif kind == "mobility":
         lo, hi = np.log10(k0) - ls1, np.log10(k1) - ls0
         fk = (np.log10(k) - np.log10(s) - lo) / (hi - lo)
+    elif kind == "drainage":
+        lo, hi = np.log10(k0) - ls1 - 2 * np.log10(w1), np.log10(k1) - ls0 - 2 * np.log10(w0)
+        fk = (np.log10(k) - np.log10(s) - 2 * np.log10(w) - lo) / (hi - lo)
     else:
         raise ValueError(f"features {kind!r}: expected one of {', '.join(FEATURES)}")
     return np.column_stack([fk, fw, fs])
