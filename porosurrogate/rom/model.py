@@ -185,14 +185,19 @@ class ReducedModel:
         """Reduced solve at (kappa [m^2], width [m], speed [rad/s]); ``check``: also the full
         model's residual norm at the reconstructed state (builds the full model: slow).
         ``start``: position of the training sample to start from (default: the nearest)."""
+        import numba
+        from threadpoolctl import threadpool_limits
+
+        # the reduced problem is small: one thread for numba's element kernels and for BLAS
+        # (measured on the 2-core machine under load: kernels 6x, GEMMs 3-10x faster than with
+        # two threads, whose parallel regions wait for a descheduled thread)
+        threads = numba.get_num_threads()
+        numba.set_num_threads(1)
         try:
-            from threadpoolctl import threadpool_limits
-        except ImportError:  # pragma: no cover
-            return self._solve(kappa, width, speed, check, start)
-        # the reduced GEMMs are small: one BLAS thread (measured 3-10x faster than two threads on
-        # the 2-core machine under load)
-        with threadpool_limits(limits=1, user_api="blas"):
-            return self._solve(kappa, width, speed, check, start)
+            with threadpool_limits(limits=1, user_api="blas"):
+                return self._solve(kappa, width, speed, check, start)
+        finally:
+            numba.set_num_threads(threads)
 
     def _solve(self, kappa, width, speed, check, start) -> ReducedSolution:
         from ..fom.newton import ConvergenceError
