@@ -121,18 +121,65 @@ def test_continuation_force_balance_and_neighbour(chain):
         # the penalty keeps the surfaces apart: the gap sits between the cap and h_min
         assert 0.5e-6 < q["min_gap"] < 1e-6
         assert q["peak_pressure"] > 0 > q["min_pressure"]
-        assert math.isclose(q["total_load"], q["fluid_load_ls"] + q["solid_load_ls"], rel_tol=1e-12)
+        # discrete equilibrium: the nodal reactions at the constrained displacement DOFs (from the
+        # assembled residual) carry the wall load to Newton's tolerance, and the facet-quadrature
+        # backing reaction is a consistent approximation of them
+        m = s.model
+        r = m.problem.residual(s.x)
+        uy = np.arange(1, m.space.n_u, 3)
+        held = uy[np.isin(uy, m.fixed)]
+        reaction = r[held].sum() * 2.0 * m.scales.force
+        assert reaction == pytest.approx(q["total_load"], rel=1e-6)
+        assert abs(q["backing_reaction"] - reaction) < 0.01 * reaction
     assert s1.stats["continuation_steps"] >= 3  # wall-in, log kappa 1e-14 and 1e-15
     assert s2.stats["continuation_steps"] == 1  # a neighbour converges directly
     assert s2.stats["newton_iterations"] < s1.stats["newton_iterations"] / 3
     f = s1.fields()
     assert f["u"].shape == (s1.model.space.n_nodes2, 3) and f["p"].shape == (s1.model.space.n_p,)
-    assert np.isclose(f["p"].max(), s1.qoi["peak_pressure"])
     # higher permeability: less fluid load on the backing surface
     assert s2.qoi["fluid_load_fraction_bs"] < s1.qoi["fluid_load_fraction_bs"]
     js = s1.to_json()
     assert set(js) == {"qoi", "params", "mesh", "solver"} and js["mesh"]["level"] == "coarse"
     assert {"newton_iterations", "continuation_steps", "wall_time"} <= set(js["solver"])
+
+
+def test_qoi_of_homogeneous_states_by_hand():
+    """Homogeneous deformations (u = (F - I) X, exact in P2) and a pore pressure linear in z:
+    the von Mises stress, J and the pressure extremes with their positions against closed forms
+    (Cauchy stress of the model's law sigma = [mu (B - I) + lam (J - 1) J I] / J, mu = alpha G)."""
+    from porosurrogate.fom.qoi import cell_fields, compute_qoi
+
+    mat = preset("bearing", kappa=1e-15)
+    m = BearingModel(mat, BearingGeometry(width=3.5e-3), "coarse")
+    s, G, mu = m.space, mat.shear_modulus, mat.alpha * mat.shear_modulus
+    X = s.nodes2_coordinates()  # [mm]
+    z = m.mesh.p[2]  # vertex z [mm], 0 .. 1.75
+
+    def state(F, dpdz):
+        x = np.zeros(s.n)
+        x[: s.n_u] = (X @ (np.asarray(F) - np.eye(3)).T).ravel()
+        x[s.n_u:] = dpdz * z / G  # pressure in units of G, dpdz in Pa/mm
+        return x
+
+    gamma = 0.05  # simple shear F = I + gamma e_x (x) e_y: J = 1, von Mises mu gamma sqrt(3 + gamma^2)
+    x = state([[1, gamma, 0], [0, 1, 0], [0, 0, 1]], 1000.0)
+    np.testing.assert_allclose(s.split(x)[0][:, 0], gamma * X[:, 1])
+    J, vm = cell_fields(m, x)
+    np.testing.assert_allclose(J, 1.0, rtol=1e-12)
+    np.testing.assert_allclose(vm, mu * gamma * math.sqrt(3 + gamma**2), rtol=1e-10)
+    q = compute_qoi(m, x)
+    assert q["peak_von_mises"] == pytest.approx(mu * gamma * math.sqrt(3 + gamma**2), rel=1e-10)
+    assert q["peak_pressure"] == pytest.approx(1000.0 * 1.75, rel=1e-12)  # 1 kPa/mm at the side wall
+    assert q["peak_pressure_z"] == pytest.approx(1.75e-3, rel=1e-12)
+    assert q["min_pressure"] == pytest.approx(0.0, abs=1e-9) and q["min_pressure_z"] == pytest.approx(0.0, abs=1e-15)
+    r = q["peak_pressure_r"]
+    assert 98e-3 - 1e-12 <= r <= 100e-3 + 1e-12 and abs(q["peak_pressure_theta"]) <= math.radians(40) + 1e-12
+    lam1 = 0.9  # uniaxial compression along y: J = lam1, von Mises mu |lam1^2 - 1| / lam1
+    J, vm = cell_fields(m, state([[1, 0, 0], [0, lam1, 0], [0, 0, 1]], -500.0))
+    np.testing.assert_allclose(J, lam1, rtol=1e-12)
+    np.testing.assert_allclose(vm, mu * abs(lam1**2 - 1) / lam1, rtol=1e-10)
+    q = compute_qoi(m, state([[1, 0, 0], [0, lam1, 0], [0, 0, 1]], -500.0))
+    assert q["min_pressure"] == pytest.approx(-500.0 * 1.75, rel=1e-12) and q["peak_pressure"] == pytest.approx(0.0, abs=1e-9)
 
 
 def test_drained_limit_matches_elastic_contact():
@@ -197,12 +244,25 @@ def test_width_trend_backing_surface(width_ratios):
     assert np.all(np.diff(width_ratios[:, 0]) > 0), width_ratios
 
 
+@pytest.fixture(scope="module")
+def width_ratios_default():
+    """The same ratios on `default` (nested solves from coarse), where the LS trend holds."""
+    out = []
+    for w in (1.75e-3, 3.5e-3, 7e-3):
+        s = solve_bearing(preset("bearing", kappa=1e-15), BearingGeometry(width=w), "default")
+        assert s.qoi["force_balance_residual"] < 0.01
+        out.append((s.qoi["fluid_solid_ratio_bs"], s.qoi["fluid_solid_ratio_ls"]))
+    return np.array(out)
+
+
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason=(
-    "measured on coarse: the LS fluid/solid ratio is 4.82, 5.51, 5.14 for 1.75, 3.5, 7 mm -- not monotone "
-    "(on default it rises: 6.99, 8.49, 8.89)"))
-def test_width_trend_lubricating_surface(width_ratios):
-    assert np.all(np.diff(width_ratios[:, 1]) > 0), width_ratios
+def test_width_trend_on_default(width_ratios_default):
+    """Fig. 7d on `default`: both fluid/solid ratios rise with width (measured: BS 1.39, 2.09, 3.24;
+    LS 6.58, 7.96, 8.71 for 1.75, 3.5, 7 mm, docs/theory.md).  On coarse the LS ratio is not
+    monotone (4.82, 5.51, 5.14): the coarse mesh resolves the BS trend only, so only that is
+    asserted there."""
+    assert np.all(np.diff(width_ratios_default[:, 0]) > 0), width_ratios_default
+    assert np.all(np.diff(width_ratios_default[:, 1]) > 0), width_ratios_default
 
 
 # ---- command line -------------------------------------------------------------------
@@ -256,6 +316,133 @@ def test_cli_bearing_json_vtu_plot_and_sweep(tmp_path):
     assert out.returncode == 0, out.stderr
     sw = json.loads(s.read_text())
     assert len(sw["chains"]) == 1 and len(sw["chains"][0]["points"]) == 5 and not sw["chains"][0]["failures"]
+
+
+LOADS = ("fluid_load_bs", "solid_load_bs", "fluid_load_ls", "solid_load_ls", "total_load")
+
+
+def test_neighbour_fallbacks_continuation_and_start_up(chain):
+    """solve_bearing from a neighbour tries Newton straight to the target; if that fails it
+    continues in log kappa from the neighbour's kappa; a neighbour state without a kappa falls
+    back to the start-up.  Each path for real on coarse (w = 3.5 mm)."""
+    from types import SimpleNamespace
+
+    s1, _ = chain
+    g = BearingGeometry(width=3.5e-3)
+    # 15 Newton iterations are too few for the jump 1e-15 -> 1e-13 (it takes 32) but enough for
+    # half-decade steps: the continuation from the neighbour's kappa converges
+    direct = solve_bearing(preset("bearing", kappa=1e-13), g, "coarse", initial=s1)
+    assert direct.stats["continuation_steps"] == 1 and direct.stats["newton_iterations"] > 15
+    seed = SimpleNamespace(x=s1.x, kappa=1e-15)
+    cont = solve_bearing(preset("bearing", kappa=1e-13), g, "coarse", initial=seed,
+                         options=BearingOptions(max_iter=15))
+    assert cont.stats["continuation_steps"] >= 3  # two decades in steps of at most one
+    for k in LOADS:
+        assert cont.qoi[k] == pytest.approx(direct.qoi[k], rel=1e-5), k
+    # a corrupt neighbour state (NaN): Newton from it fails at once; without a kappa to continue
+    # from, the start-up runs and gives the cold solution s1
+    bad = np.full_like(s1.x, np.nan)
+    cold = solve_bearing(preset("bearing", kappa=1e-15), g, "coarse", initial=bad)
+    assert cold.stats["continuation_steps"] == s1.stats["continuation_steps"]
+    for k in LOADS:
+        assert cold.qoi[k] == pytest.approx(s1.qoi[k], rel=1e-9), k
+    # with a kappa the continuation from the corrupt state is tried, fails, and is reported
+    with pytest.raises(ConvergenceError, match=r"\(log kappa kappa=.*\): residual is not finite at the initial guess"):
+        solve_bearing(preset("bearing", kappa=1e-15), g, "coarse", initial=SimpleNamespace(x=bad, kappa=1e-14))
+
+
+def test_campaign_model_solves_what_solve_bearing_solves(chain):
+    """snapshots.models.BearingModel (what a campaign runs) seeded like the runner seeds it, with a
+    campaign.Seed of the neighbour, gives the fixture's neighbour solve s2 (solve_bearing seeded
+    with s1 directly); its fields and reference mesh are the solver's."""
+    from porosurrogate.snapshots.campaign import Seed
+    from porosurrogate.snapshots.models import BearingModel as CampaignBearing
+
+    s1, s2 = chain
+    model = CampaignBearing(mesh="coarse")
+    seed = Seed(x=s1.x, kappa=1e-15, width=3.5e-3, speed=1.0, interference=1e-4, index=0)
+    res = model.solve({"kappa": 2e-15, "width": 3.5e-3, "speed": 1.0, "interference": 1e-4}, seed)
+    assert set(res.qoi) == set(model.qoi_metadata()) | {f"{q}_{c}" for q in ("peak_pressure", "min_pressure")
+                                                        for c in ("theta", "r", "z")}
+    for k in ("fluid_load_bs", "solid_load_bs", "fluid_load_ls", "solid_load_ls", "total_load", "peak_pressure"):
+        assert res.qoi[k] == pytest.approx(s2.qoi[k], rel=1e-6), k
+    assert res.stats["continuation_steps"] == 1
+    ref = model.reference_mesh()
+    np.testing.assert_allclose(model.physical_nodes(ref["nodes"], 3.5e-3), s2.model.space.nodes2_coordinates() * 1e-3,
+                               rtol=0, atol=1e-15)
+    assert res.fields()["u"].shape == ref["nodes"].shape and res.fields()["p"].shape == (ref["n_vertices"],)
+    attrs = model.attrs()
+    assert attrs["model"] == "bearing" and attrs["material_alpha"] == 0.9 and "material_kappa" not in attrs
+    with pytest.raises(ParameterError, match="unknown parameter 'color'"):
+        CampaignBearing(material={"color": 1.0})
+
+
+def test_cli_bearing_writes_json_vtu_and_figure_of_the_solution(chain, tmp_path, monkeypatch, capsys):
+    """``porosurrogate bearing`` in this process, its solve replaced by the fixture's real solution:
+    the JSON is the solution's, the VTU holds its fields on the physical mesh, the PNG is written."""
+    import json
+
+    import meshio
+
+    from porosurrogate import cli
+    from porosurrogate.fom import bearing
+
+    s1, _ = chain
+    calls = []
+
+    def solved(material, geometry, mesh="coarse", **kw):
+        calls.append((material.kappa, geometry.width, mesh))
+        return s1
+
+    monkeypatch.setattr(bearing, "solve_bearing", solved)
+    j, v, png = tmp_path / "b.json", tmp_path / "b.vtu", tmp_path / "b.png"
+    assert cli.main(["bearing", "--kappa", "1e-15", "--width", "3.5e-3", "--json", str(j), "--vtu", str(v),
+                     "--plot", str(png)]) == 0
+    assert calls == [(1e-15, 3.5e-3, "coarse")]
+    assert "fluid load fraction BS" in capsys.readouterr().out
+    data = json.loads(j.read_text())
+    assert data["qoi"] == pytest.approx(s1.qoi) and data["mesh"] == s1.mesh_info
+    m = meshio.read(v)
+    model = s1.model
+    np.testing.assert_allclose(m.points, model.mesh.p.T * 1e-3, rtol=1e-15)  # mm -> m
+    nv = model.mesh.p.shape[1]
+    np.testing.assert_allclose(m.point_data["u"], s1.fields()["u"][:nv], rtol=1e-15)
+    np.testing.assert_allclose(m.point_data["p"], s1.fields()["p"], rtol=1e-15)
+    tets = m.cells_dict["tetra"]
+    J = m.cell_data_dict["J"]["tetra"]
+    assert tets.shape[0] == model.mesh.t.shape[1] and np.isfinite(J).all() and (J > 0.8).all() and (J < 1.2).all()
+    gap = m.cell_data_dict["gap"]["triangle"]
+    assert s1.qoi["min_gap"] <= gap.min() < 2 * s1.qoi["min_gap"]  # facet means >= the quadrature-point minimum
+    assert m.cell_data_dict["von_mises"]["tetra"].max() <= s1.qoi["peak_von_mises"] * (1 + 1e-12)
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["b.json", "b.png", "b.vtu"]
+
+
+def test_cli_sweep_plot_of_real_solutions(chain, tmp_path, monkeypatch):
+    """``porosurrogate sweep --plot`` on the fixture's two real solutions (kappa 2e-15 then 1e-15),
+    each seeded by the previous one."""
+    import json
+
+    from porosurrogate import cli
+    from porosurrogate.fom import bearing
+
+    s1, s2 = chain
+    seeds = []
+
+    def solved(material, geometry, mesh="coarse", initial=None, **kw):
+        seeds.append(None if initial is None else initial.kappa)
+        return s2 if material.kappa > 1.5e-15 else s1
+
+    monkeypatch.setattr(bearing, "solve_bearing", solved)
+    out, png = tmp_path / "s.json", tmp_path / "s.png"
+    assert cli.main(["sweep", "--kappa-min", "1e-15", "--kappa-max", "2e-15", "--n", "2", "--width", "3.5e-3",
+                     "--json", str(out), "--plot", str(png), "--quiet"]) == 0
+    assert seeds == [None, pytest.approx(2e-15)]
+    sw = json.loads(out.read_text())
+    pts = sw["chains"][0]["points"]
+    assert [p["kappa"] for p in pts] == pytest.approx([2e-15, 1e-15])
+    assert pts[1]["qoi"] == pytest.approx(s1.qoi)
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
 
 
 def test_sweep_keeps_the_converged_points_of_a_chain_that_stops(tmp_path, monkeypatch, capsys):
