@@ -11,14 +11,11 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from types import SimpleNamespace
-
 import numpy as np
 
 from ..params import WIDTH_RANGE, BearingGeometry, Material, ParameterError, _check
-from .basis import pod, projection_error, states_from_dataset
 from .reduced import ReducedOperator
-from .sampled import W_REF, SampledBearing, extract
+from .sampled import W_REF, SampledBearing
 from .solve import reduced_newton
 
 KIND = "rom"
@@ -51,6 +48,7 @@ class ReducedSolution:
     start_sample: int
     full_residual: float | None = None
     model: "ReducedModel" = field(repr=False, default=None)
+    failed: str | None = None  # the error message of a failed solve (QoIs NaN)
 
     def state(self) -> np.ndarray:
         """Nondimensional full state x = V q (u/L, p/G)."""
@@ -273,6 +271,19 @@ class ReducedModel:
             dt = min(2 * dt, 0.5)
         return q, {"iterations": its, "history": hist, "solve_seconds": 0.0}, steps
 
+    def failed_solution(self, kappa, width, speed, exc) -> ReducedSolution:
+        names = ["fluid_load_bs", "solid_load_bs", "fluid_load_ls", "solid_load_ls", "fluid_load_fraction_bs",
+                 "fluid_load_fraction_ls", "fluid_solid_ratio_bs", "fluid_solid_ratio_ls", "peak_pressure",
+                 "peak_pressure_theta", "peak_pressure_r", "peak_pressure_z", "min_pressure", "min_pressure_theta",
+                 "min_pressure_r", "min_pressure_z", "peak_von_mises", "min_gap", "total_load", "backing_reaction",
+                 "force_balance_residual"]
+        return ReducedSolution(q=np.full(self.reduced_dimension, np.nan), qoi={n: float("nan") for n in names},
+                               params={"kappa": kappa, "width": width, "speed": speed,
+                                       "interference": self.interference},
+                               online_time=float("nan"), timing={}, error_indicator=float("inf"),
+                               newton={"iterations": 0, "history": list(getattr(exc, "history", []))},
+                               start_sample=-1, model=self, failed=str(exc))
+
     def full_model(self, width, speed, kappa):
         from ..fom.bearing import BearingModel
 
@@ -293,9 +304,16 @@ class ReducedModel:
         ``last_solutions_``."""
         k, w, s = np.broadcast_arrays(np.atleast_1d(np.asarray(kappa, float)), np.atleast_1d(np.asarray(width, float)),
                                       np.atleast_1d(np.asarray(speed, float)))
-        sols = [self.solve(float(a), float(b), float(c)) for a, b, c in zip(k, w, s)]
+        from ..fom.newton import ConvergenceError
+
+        sols = []
+        for a, b, c in zip(k, w, s):
+            try:
+                sols.append(self.solve(float(a), float(b), float(c)))
+            except ConvergenceError as exc:  # a failed point: NaN QoIs, infinite indicator
+                sols.append(self.failed_solution(float(a), float(b), float(c), exc))
         self.last_solutions_ = sols
-        names = list(sols[0].qoi) if sols else []
+        names = list(next((so.qoi for so in sols if so.failed is None), sols[0].qoi)) if sols else []
         return {n: {"mean": np.array([so.qoi[n] for so in sols])} for n in names}
 
     def validation_extras(self, dataset, indices, rel_errors: dict, fom: bool = False) -> dict:

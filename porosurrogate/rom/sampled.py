@@ -23,12 +23,10 @@ widths in tests/test_rom.py).
 
 from __future__ import annotations
 
-import copy
 from types import SimpleNamespace
 
 import numpy as np
 
-from ..fom import kernels
 from ..fom.bearing import E_Y, LENGTH, BearingModel
 from ..fom.contact import ContactTerm, PenaltyLaw
 from ..fom.film import FilmTerm

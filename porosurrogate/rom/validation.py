@@ -52,26 +52,32 @@ def validation_extras(model, ds, indices, rel_errors: dict, fom: bool = False) -
         k = ds["kappa"].values[indices]
         model.predict(k, ds["width"].values[indices], ds["speed"].values[indices])
         sols = model.last_solutions_
-    online = np.array([s.online_time for s in sols])
+    good = [j for j, s in enumerate(sols) if s.failed is None]
+    if not good:
+        raise ParameterError("the reduced model failed at every test point")
+    online = np.array([sols[j].online_time for j in good])
     fom_rec = np.asarray(ds["wall_time"].values, float)[indices]
     fe = field_errors(model, ds, indices, sols)
     true_err = np.max(np.vstack([np.abs(np.asarray(rel_errors[n], float)) for n in QOI_MAIN if n in rel_errors]),
                       axis=0) if any(n in rel_errors for n in QOI_MAIN) else fe["p"]
     ind = np.array([s.error_indicator for s in sols])
-    split = {k: float(np.median([s.timing[k] for s in sols])) for k in sols[0].timing}
+    split = {k: float(np.median([sols[j].timing[k] for j in good])) for k in sols[good[0]].timing}
     out = {
         "online_time": float(np.median(online)), "online_time_max": float(online.max()),
         "online_time_split": split,
         "fom_time": float(np.median(fom_rec)), "speedup": float(np.median(fom_rec) / np.median(online)),
-        "field_rel_l2": {"p": float(np.median(fe["p"])), "u": float(np.median(fe["u"]))},
-        "field_rel_l2_max": {"p": float(fe["p"].max()), "u": float(fe["u"].max())},
+        "field_rel_l2": {"p": float(np.nanmedian(fe["p"])), "u": float(np.nanmedian(fe["u"]))},
+        "field_rel_l2_max": {"p": float(np.nanmax(fe["p"])), "u": float(np.nanmax(fe["u"]))},
+        "failures": [{"index": int(indices[j]), "message": sols[j].failed} for j in range(len(sols))
+                     if sols[j].failed is not None],
         "field_rel_l2_per_point": {"p": fe["p"].tolist(), "u": fe["u"].tolist()},
         "field_norm": "nodal Euclidean (relative l2 over the P1 vertices for p, the P2 nodes for u)",
-        "indicator_rank_correlation": spearman(ind, true_err),
-        "indicator_rank_correlation_field_p": spearman(ind, fe["p"]),
+        "indicator_rank_correlation": spearman(ind[good], true_err[good]),
+        "indicator_rank_correlation_field_p": spearman(ind[good], fe["p"][good]),
         "indicator_against": ERROR_FOR_INDICATOR,
         "error_indicator": ind.tolist(),
         "newton_iterations": [int(s.newton["iterations"]) for s in sols],
+        "newton_continuation_steps": [int(s.newton.get("continuation_steps", 0)) for s in sols],
         "sampled_elements": model.sampled_elements, "reduced_dimension": model.reduced_dimension,
         "basis": {"u": model.r_u, "p": model.r_p},
     }
