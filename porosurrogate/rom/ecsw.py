@@ -21,11 +21,13 @@ import numpy as np
 import scipy.linalg as sla
 
 
-def nnls_tolerance(G: np.ndarray, b: np.ndarray, tol: float, max_active: int | None = None, progress=None):
+def nnls_tolerance(G: np.ndarray, b: np.ndarray, tol: float, max_active: int | None = None, progress=None,
+                   checkpoints=None):
     """Sparse xi >= 0 with ||G xi - b|| <= tol ||b|| (Lawson-Hanson, early stop).
 
     Returns (xi, relative residual reached).  ``max_active`` bounds the number of non-zeros
-    (the fit stops there even above tol)."""
+    (the fit stops there even above tol).  ``checkpoints``: a dict whose keys are looser
+    tolerances; the first iterate below each is stored there (for studies of the tolerance)."""
     G = np.asarray(G, float)
     b = np.asarray(b, float)
     m, n = G.shape
@@ -118,6 +120,10 @@ def nnls_tolerance(G: np.ndarray, b: np.ndarray, tol: float, max_active: int | N
         xi[idx] = z
         res = b - GP[:, : len(idx)] @ z
         rel = float(np.linalg.norm(res) / nb)
+        if checkpoints is not None:
+            for c in checkpoints:
+                if checkpoints[c] is None and rel <= c:
+                    checkpoints[c] = xi.copy()
         it += 1
         if progress is not None:
             progress(it, len(idx), rel)

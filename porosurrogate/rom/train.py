@@ -56,7 +56,7 @@ def _bar(progress, total, desc):
 def train_rom(dataset, tol: float | None = DEFAULT_TOL, size=None, hyper: bool = True, progress: bool = True,
               ecsw_tol: float = DEFAULT_ECSW_TOL, allow_stale: bool = False, indicator_vertices: int = 40,
               vm_per_state: int = 4, perturbation: float = 0.25, max_active: int | None = None,
-              indices=None, max_rows: int = 9000) -> ReducedModel:
+              indices=None, max_rows: int = 9000, ecsw_checkpoints=()) -> ReducedModel:
     """Train a reduced model on the converged samples of a snapshot dataset (an xarray
     Dataset from ``snapshots.store.open_dataset``, or its path).
 
@@ -183,7 +183,8 @@ def train_rom(dataset, tol: float | None = DEFAULT_TOL, size=None, hyper: bool =
                 bar.update()
 
         t0 = time.perf_counter()
-        xi, rel = nnls_tolerance(Gm, bv, ecsw_tol, max_active=max_active, progress=prog)
+        ckpt = {float(c): None for c in ecsw_checkpoints if c > ecsw_tol}
+        xi, rel = nnls_tolerance(Gm, bv, ecsw_tol, max_active=max_active, progress=prog, checkpoints=ckpt)
         if bar is not None:
             bar.close()
         ecsw_info = {"tolerance": ecsw_tol, "residual": rel, "states": len(bv) // (ru + rp) if ru + rp else 0,
@@ -231,7 +232,33 @@ def train_rom(dataset, tol: float | None = DEFAULT_TOL, size=None, hyper: bool =
                                    "p": float(projection_error(Vp, X[n_u:]).max())},
         "offline_seconds": time.perf_counter() - t_start,
     }
-    return ReducedModel(meta, arrays)
+    rom = ReducedModel(meta, arrays)
+    if hyper:
+        rom.ecsw_path_ = {c: v for c, v in ckpt.items() if v is not None}  # looser fits, not saved
+    return rom
+
+
+def with_cell_weights(rom: ReducedModel, xi: np.ndarray, label: str = "") -> ReducedModel:
+    """The model with other ECSW cell weights ``xi`` (over all cells; e.g. a looser fit from
+    ``rom.ecsw_path_``), keeping its QoI and indicator cells."""
+    from ..fom.bearing import BearingModel
+
+    ref = BearingModel(rom.material, BearingGeometry(width=W_REF, speed=1.0, interference=rom.interference),
+                       rom.meta["mesh_level"], rom.options)
+    old = rom.sample_data
+    keep = old["cell_index"][(old["cell_vm"] > 0) | (old["cell_indicator"] > 0)]
+    cells = np.union1d(np.flatnonzero(xi > 0), keep)
+    data = extract(ref, cells, old["film_index"], old["contact_index"])
+    data["cell_weight"] = xi[cells]
+    for key in ("cell_vm", "cell_indicator"):
+        flag = np.zeros(ref.space.n_elements)
+        flag[old["cell_index"]] = old[key]
+        data[key] = flag[cells]
+    data["film_weight"], data["contact_weight"] = old["film_weight"], old["contact_weight"]
+    a = {k: v for k, v in rom.arrays.items() if not k.startswith("s_")}
+    a.update({f"s_{k}": v for k, v in data.items()})
+    meta = dict(rom.meta, ecsw=dict(rom.meta["ecsw"], variant=label))
+    return ReducedModel(meta, a)
 
 
 def truncated(rom: ReducedModel, r_u: int, r_p: int) -> ReducedModel:
