@@ -20,12 +20,8 @@ COMMANDS = ["query", "map", "train_gp", "validate", "relax", "relax_sweep", "bea
 
 
 def _modules():
-    for name in COMMANDS:
-        try:
-            yield importlib.import_module(f".commands.{name}", __package__)
-        except ModuleNotFoundError as exc:  # a command whose module is not installed yet
-            if exc.name != f"{__package__}.commands.{name}":
-                raise
+    for name in COMMANDS:  # an import error in a command module is the user's to see, never skipped
+        yield importlib.import_module(f".commands.{name}", __package__)
 
 
 class _Parser(argparse.ArgumentParser):
