@@ -27,6 +27,7 @@ def run(args) -> int:
     sol = rom.solve(args.kappa, args.width, args.speed, check=args.check)
     out = {**sol.qoi, "online_time": sol.online_time, "reduced_dimension": rom.reduced_dimension,
            "sampled_elements": rom.sampled_elements, "error_indicator": sol.error_indicator,
+           "indicators": sol.indicators,
            "online_time_split": sol.timing, "newton_iterations": sol.newton["iterations"],
            "newton_history": sol.newton["history"], "start_sample": sol.start_sample, "params": sol.params}
     if sol.full_residual is not None:

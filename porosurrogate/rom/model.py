@@ -49,6 +49,7 @@ class ReducedSolution:
     full_residual: float | None = None
     model: "ReducedModel" = field(repr=False, default=None)
     failed: str | None = None  # the error message of a failed solve (QoIs NaN)
+    indicators: dict = field(default_factory=dict)  # every indicator computed (error_indicator is one)
 
     def state(self) -> np.ndarray:
         """Nondimensional full state x = V q (u/L, p/G)."""
@@ -64,6 +65,7 @@ class ReducedSolution:
         out = {"qoi": dict(self.qoi), "params": dict(self.params), "online_time": self.online_time,
                "online_time_split": dict(self.timing), "reduced_dimension": self.model.reduced_dimension,
                "sampled_elements": self.model.sampled_elements, "error_indicator": self.error_indicator,
+               "indicators": dict(self.indicators),
                "newton": {"iterations": self.newton["iterations"], "history": list(self.newton["history"]),
                           "continuation_steps": self.newton.get("continuation_steps", 1)},
                "start_sample": self.start_sample}
@@ -224,7 +226,11 @@ class ReducedModel:
         x_loc = op.state(q)
         qoi = reduced_qoi(self, sb, q, x_loc)
         t2 = time.perf_counter()
-        ind = self.indicator(sb, x_loc)
+        ind_res = self.indicator(sb, x_loc)
+        # the error indicator: the global force-balance defect of the reduced state (wall load
+        # against the backing-surface and cut reactions, evaluated from the reduced fields): it
+        # ranked the test errors better than the sampled residual (docs/rom.md, section 7)
+        ind = qoi["force_balance_residual"]
         t3 = time.perf_counter()
         timing = {"kernels": op.timing["kernels"], "projection": op.timing["projection"],
                   "reduced_solve": (t1 - t0) - op.timing["kernels"] - op.timing["projection"],
@@ -233,6 +239,8 @@ class ReducedModel:
         sol = ReducedSolution(q=q, qoi=qoi, params={"kappa": float(kappa), "width": float(width),
                                                     "speed": float(speed), "interference": self.interference},
                               online_time=t3 - t0, timing=timing, error_indicator=ind, newton=info,
+                              indicators={"force_balance_defect": ind, "sampled_residual": ind_res,
+                                          "reduced_residual": float(info["history"][-1])},
                               start_sample=int(self.arrays["train_sample"][i0]), model=self)
         if check:
             sol.full_residual = self.full_residual(sol)

@@ -56,7 +56,7 @@ def _bar(progress, total, desc):
 def train_rom(dataset, tol: float | None = DEFAULT_TOL, size=None, hyper: bool = True, progress: bool = True,
               ecsw_tol: float = DEFAULT_ECSW_TOL, allow_stale: bool = False, indicator_vertices: int = 40,
               vm_per_state: int = 4, perturbation: float = 0.25, max_active: int | None = None,
-              indices=None, max_rows: int = 9000, ecsw_checkpoints=()) -> ReducedModel:
+              indices=None, max_rows: int = 9000, ecsw_checkpoints=(), band_weight: float = 1.0) -> ReducedModel:
     """Train a reduced model on the converged samples of a snapshot dataset (an xarray
     Dataset from ``snapshots.store.open_dataset``, or its path).
 
@@ -98,7 +98,17 @@ def train_rom(dataset, tol: float | None = DEFAULT_TOL, size=None, hyper: bool =
     su = sp = size
     if isinstance(size, (tuple, list)):
         su, sp = size
-    Vu, sv_u = pod(X[:n_u], tol, su)
+    wu = None
+    if band_weight != 1.0:
+        # weighted POD inner product: the displacement of the contact band's nodes (the film-zone
+        # facets of the lubricating surface) counts band_weight^2 times, so the basis resolves the
+        # gap there (DESIGN.md section 8: the penalty turns 10-100 nm of gap error into MPa)
+        wu = np.ones(n_u)
+        band_nodes = np.unique(ref.film_surface.nodes2)
+        wu[(3 * band_nodes[:, None] + np.arange(3)).ravel()] = band_weight
+    Vu, sv_u = pod(X[:n_u] if wu is None else wu[:, None] * X[:n_u], tol, su)
+    if wu is not None:
+        Vu, _ = np.linalg.qr(Vu / wu[:, None])
     Vp, sv_p = pod(X[n_u:], tol, sp)
     ru, rp = Vu.shape[1], Vp.shape[1]
     V = np.zeros((ref.n_dofs, ru + rp))
@@ -227,7 +237,7 @@ def train_rom(dataset, tol: float | None = DEFAULT_TOL, size=None, hyper: bool =
         "ecsw": ecsw_info, "r_u": ru, "r_p": rp, "n_u": n_u, "n_dofs": int(ref.n_dofs),
         "n_cells": n_cells, "n_film_facets": int(ref.film_surface.n_facets), "n_ls_facets": int(ref.ls.n_facets),
         "atol": 1e-9, "n_train": int(len(ok)), "contact_load_off_band": off_load,
-        "dirichlet_max": dirichlet, "w_ref": W_REF,
+        "dirichlet_max": dirichlet, "w_ref": W_REF, "band_weight": band_weight,
         "train_projection_error": {"u": float(projection_error(Vu, X[:n_u]).max()),
                                    "p": float(projection_error(Vp, X[n_u:]).max())},
         "offline_seconds": time.perf_counter() - t_start,
