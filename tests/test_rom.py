@@ -157,6 +157,8 @@ def test_reduced_qois_match_full_qois_of_the_reconstructed_state(rom, train_ds):
         assert sol.qoi[name] == pytest.approx(q[name], rel=1e-9, abs=1e-14), name
     assert sol.qoi["peak_von_mises"] <= q["peak_von_mises"] * (1 + 1e-12)
     assert sol.qoi["peak_von_mises"] >= 0.9 * q["peak_von_mises"]
+    assert sol.error_indicator == sol.qoi["force_balance_residual"]
+    assert sol.indicators["reduced_residual"] <= 1e3 * rom.meta["atol"]
 
 
 def test_save_load_roundtrip_and_refusals(rom, tmp_path):
