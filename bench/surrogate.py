@@ -8,10 +8,11 @@ the training set (default settings), and `porosurrogate query` from the shell (m
 wall times, with the time of `import numpy` in a fresh interpreter as the same-machine
 baseline).  Accuracy table: median / max relative error and 95 % coverage per QoI for
 
-- ours: the shipped settings (mobility features, per-QoI Matérn-5/2 ARD + white noise, log/logit outputs);
-- ours with (log10 kappa, w, log10 Omega) features instead of the mobility group, and with
-  the drainage group (log10 kappa/(Omega w^2), w, log10 Omega);
-- ours with one kernel shared by all QoIs (multi-output) instead of one GP per QoI;
+- ours: the shipped settings (per-QoI Matérn-5/2 ARD + white noise, log/logit outputs, per QoI
+  the feature set of largest marginal likelihood);
+- ours with one feature set for every QoI: the mobility group (log10 kappa/Omega, w, log10 Omega),
+  (log10 kappa, w, log10 Omega), the drainage group (log10 kappa/(Omega w^2), w, log10 Omega);
+- ours with one kernel shared by all QoIs (multi-output, mobility features) instead of one GP per QoI;
 - plain: scikit-learn's GaussianProcessRegressor() with its default kernel on raw SI inputs and outputs;
 - plain-iso: a fitted isotropic RBF + white noise, normalize_y, on unit-cube (log10 kappa, w, log10 Omega), raw outputs.
 """
@@ -90,11 +91,11 @@ class SharedKernelGP:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             self.gpr = GaussianProcessRegressor(kernel, normalize_y=True, n_restarts_optimizer=5,
-                                                random_state=0).fit(self.ref.X_, Z)
+                                                random_state=0).fit(self.ref.train_features("mobility"), Z)
         return self
 
     def predict(self, k, w, s):
-        X = tf.features(k, w, s, self.ref.bounds_, self.ref.features)
+        X = tf.features(k, w, s, self.ref.bounds_, "mobility")
         mu, sd = self.gpr.predict(X, return_std=True)
         out = {q: tf.predictive(self.ref.transforms_[q], mu[:, j], sd[:, j]) for j, q in enumerate(REGRESSED)}
         for q, f in (("fluid_solid_ratio_bs", "fluid_load_fraction_bs"),
@@ -134,7 +135,7 @@ def main():
     exe = os.path.join(os.path.dirname(sys.executable), "porosurrogate")
     numpy_t = shell_time([sys.executable, "-c", "import numpy"])
     query_t = shell_time([exe, "query", "--kappa", "1e-15", "--width", "3.5e-3", "--speed", "1", "--quiet"])
-    print(f"speed ({len(model.X_)} training samples; same process / same machine)")
+    print(f"speed ({model.n_train} training samples; same process / same machine)")
     print(f"| {'measure':<44} | {'median':>10} | {'target':>8} |")
     print(f"|{'-' * 46}|{'-' * 12}|{'-' * 10}|")
     for name, t, target in (("one query, in process (all 12 QoIs)", q1, 2e-3),
@@ -155,7 +156,8 @@ def main():
     iso = lambda: GaussianProcessRegressor(ConstantKernel() * RBF(0.5) + WhiteKernel(1e-4), normalize_y=True,  # noqa
                                            n_restarts_optimizer=5, random_state=0)
     variants = {
-        "ours (mobility)": model,
+        "ours (auto: per-QoI features)": model,
+        "ours (mobility only)": Surrogate(features="mobility").fit(train),
         "ours (log kappa)": Surrogate(features="log").fit(train),
         "ours (drainage)": Surrogate(features="drainage").fit(train),
         "ours, one shared kernel": SharedKernelGP(model).fit(train),

@@ -110,7 +110,7 @@ def plot_design_map(model, m: dict, path: str) -> None:
     shown = value * _AXIS_SCALE[third]
     tunit = {"kappa": "m$^2$", "width": "mm", "speed": "rad/s"}[third]
     ax.set_title(f"{m['qoi']} at {third} = {shown:.3g} {tunit} ({model.mesh_level_} mesh GP, "
-                 f"{len(model.X_)} training samples)", fontsize=9)
+                 f"{model.n_train} training samples)", fontsize=9)
     thr = (f"{m['threshold']:g}" if m["threshold_kind"] == "absolute" else f"{m['threshold']:.0%} of the mean")
     handles = [
         Line2D([], [], color="0.4", lw=0.8, label="peak pressure [kPa] (white lines)"),

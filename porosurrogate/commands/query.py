@@ -55,7 +55,7 @@ def check_point(kappa, width, speed):
 
 def _table(model, path, points, answer) -> str:
     lines = [f"{path}: {model.kind} surrogate, answers calibrated to the {model.mesh_level_} mesh "
-             f"({len(model.X_)} training samples at that level)"]
+             f"({model.n_train} training samples at that level)"]
     for pt in points:
         lines.append(f"kappa = {pt['kappa']:.4g} m^2, width = {pt['width']:.4g} m, speed = {pt['speed']:.4g} rad/s"
                      + ("   [EXTRAPOLATION]" if pt["extrapolation"] else ""))
@@ -106,7 +106,7 @@ def run(args) -> int:
                     | {"units": model.units_[q]} for q in qois},
         })
     out = {"model": {"path": str(path), "kind": model.kind, "mesh_level": model.mesh_level_,
-                     "n_train": int(len(model.X_)), "fom_source_sha256": model.fom_source_sha256_},
+                     "n_train": model.n_train, "fom_source_sha256": model.fom_source_sha256_},
            "points": points}
     if args.json:
         write_json(args.json, out)

@@ -18,10 +18,11 @@ def add_arguments(p):
                    help="dataset(s) of a finer mesh level: fit the multi-fidelity (co-kriging) model, whose "
                         "answers are calibrated to that level")
     p.add_argument("--out", required=True, metavar="MODEL.nc", help="model file to write (netCDF)")
-    p.add_argument("--features", default="mobility", choices=["mobility", "log", "drainage"],
+    p.add_argument("--features", default="auto", choices=["auto", "mobility", "log", "drainage"],
                    help="inputs: mobility = (log10 kappa/Omega, w, log10 Omega), log = (log10 kappa, w, "
                         "log10 Omega), drainage = (log10 kappa/(Omega w^2), w, log10 Omega), each scaled to "
-                        "[0, 1] by the design bounds (default mobility)")
+                        "[0, 1] by the design bounds; auto (default) = per QoI the set of largest log "
+                        "marginal likelihood")
     p.add_argument("--restarts", type=int, default=5, help="optimiser restarts per QoI (default 5)")
     p.add_argument("--seed", type=int, default=0, help="random state of the restarts (default 0)")
     p.add_argument("--json", metavar="PATH", help="write a summary as JSON; '-' for standard output")
@@ -50,11 +51,12 @@ def run(args) -> int:
     summary = {
         "model": model.kind, "out": args.out, "dataset": args.dataset, "high_fidelity": args.high_fidelity,
         "mesh_level": model.mesh_level_,
-        "n_train": int(len(model.X_)), "n_failed": int(model.failed_inputs_["kappa"].size),
-        "features": model.features, "fit_time": fit_time, "transforms": model.transforms_,
+        "n_train": model.n_train, "n_failed": int(model.failed_inputs_["kappa"].size),
+        "features": model.features_, "fit_time": fit_time, "transforms": model.transforms_,
         "length_scale": {q: p.length_scale.tolist() for q, p in model.posteriors_.items()},
         "noise": {q: p.noise for q, p in model.posteriors_.items()},
         "log_marginal_likelihood": model.log_marginal_likelihood_,
+        "feature_log_marginal_likelihood": getattr(model, "feature_log_marginal_likelihood_", None),
     }
     if args.high_fidelity:
         summary["rho"] = model.rho_

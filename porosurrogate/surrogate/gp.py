@@ -2,7 +2,8 @@
 
 One scikit-learn ``GaussianProcessRegressor`` per QoI (kernel ``c · Matérn-5/2(ℓ₁, ℓ₂, ℓ₃)
 + σ²_n``, ``normalize_y``, restarts of the marginal-likelihood fit) on unit-cube features
-of (κ, w, Ω) (``transforms.features``), in a latent output z = T(y) (``transforms``).
+of (κ, w, Ω) (``transforms.features``; by default, per QoI, the feature set of largest log
+marginal likelihood), in a latent output z = T(y) (``transforms``).
 Fitting uses scikit-learn; prediction uses the stored posterior (``posterior.Posterior``)
 and numpy alone, so a query does not import scikit-learn, xarray or the finite-element code.
 
@@ -36,6 +37,18 @@ REGRESSED = {
 DERIVED = {"fluid_solid_ratio_bs": "fluid_load_fraction_bs", "fluid_solid_ratio_ls": "fluid_load_fraction_ls"}
 PARAMETERS = ("kappa", "width", "speed")
 PARAMETER_UNITS = {"kappa": "m2", "width": "m", "speed": "rad/s"}
+
+
+def fit_gp(X: np.ndarray, z: np.ndarray, restarts: int, seed: int):
+    """A fitted ``GaussianProcessRegressor`` of latent outputs z on features X (``make_kernel``,
+    normalize_y, jitter 1e-10, ``restarts`` restarts from random states of ``seed``)."""
+    from sklearn.gaussian_process import GaussianProcessRegressor
+
+    gpr = GaussianProcessRegressor(make_kernel(), alpha=1e-10, normalize_y=True,
+                                   n_restarts_optimizer=int(restarts), random_state=seed)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # bound-hitting ConvergenceWarnings: the bounds are deliberate
+        return gpr.fit(X, z)
 
 
 def make_kernel():
@@ -86,14 +99,16 @@ def _check_points(kappa, width, speed):
 class Surrogate:
     """GP surrogate of the bearing QoIs.
 
-    Parameters: ``features`` ("mobility" or "log", see ``transforms``), ``restarts``
-    (optimiser restarts per QoI), ``seed`` (their random state), ``verbose`` (tqdm on stderr).
-    Fitted attributes end in ``_``.
+    Parameters: ``features`` ("auto", or one of ``transforms.FEATURES``: "auto" fits every
+    feature set per QoI from the initial hyperparameters, keeps the one of largest log
+    marginal likelihood and refits it with the restarts), ``restarts``
+    (optimiser restarts per fit), ``seed`` (their random state), ``verbose`` (tqdm on stderr).
+    Fitted attributes end in ``_``; ``features_`` is the feature set chosen per QoI.
     """
 
     kind = "gp"
 
-    def __init__(self, features: str = "mobility", restarts: int = 5, seed: int = 0, verbose: bool = False):
+    def __init__(self, features: str = "auto", restarts: int = 5, seed: int = 0, verbose: bool = False):
         self.features = features
         self.restarts = restarts
         self.seed = seed
@@ -102,11 +117,10 @@ class Surrogate:
     # ------------------------------------------------------------------ fit
     def fit(self, dataset) -> "Surrogate":
         """Fit every QoI on the converged samples (``status == 0``) of a campaign dataset."""
-        from sklearn.gaussian_process import GaussianProcessRegressor
         from tqdm import tqdm
 
-        if self.features not in tf.FEATURES:
-            raise ParameterError(f"features {self.features!r}: expected one of {', '.join(tf.FEATURES)}")
+        if self.features not in ("auto",) + tf.FEATURES:
+            raise ParameterError(f"features {self.features!r}: expected auto or one of {', '.join(tf.FEATURES)}")
         if int(self.restarts) < 0:
             raise ParameterError(f"restarts = {self.restarts}: must be >= 0")
         missing = [q for q in list(REGRESSED) + list(PARAMETERS) + ["status"] if q not in dataset.variables]
@@ -120,30 +134,44 @@ class Surrogate:
         raw = {p: np.asarray(dataset[p].values, float) for p in PARAMETERS}
         self.train_inputs_ = {p: raw[p][ok] for p in PARAMETERS}
         self.failed_inputs_ = {p: raw[p][status == 1] for p in PARAMETERS}
-        self.X_ = tf.features(*(self.train_inputs_[p] for p in PARAMETERS), self.bounds_, self.features)
         self.mesh_level_ = str(dataset.attrs.get("mesh_level", "unknown"))
         self.fom_source_sha256_ = str(dataset.attrs.get("fom_source_sha256", "unrecorded"))
         self.units_ = {q: str(dataset[q].attrs.get("units", "1")) for q in list(REGRESSED) + list(DERIVED)
                        if q in dataset.variables}
         for q in DERIVED:
             self.units_.setdefault(q, "1")
-        self.train_outputs_, self.transforms_, self.posteriors_ = {}, {}, {}
-        self.log_marginal_likelihood_ = {}
+        candidates = tf.FEATURES if self.features == "auto" else (self.features,)
+        X = {f: self.train_features(f) for f in candidates}
+        self.train_outputs_, self.transforms_, self.posteriors_, self.features_ = {}, {}, {}, {}
+        self.log_marginal_likelihood_, self.feature_log_marginal_likelihood_ = {}, {}
         for i, q in enumerate(tqdm(REGRESSED, desc="train-gp", unit="qoi", disable=not self.verbose)):
             y = np.asarray(dataset[q].values, float)[ok]
             if not np.all(np.isfinite(y)):
                 raise ParameterError(f"dataset QoI {q} has non-finite values at converged samples")
             kind = tf.choose_transform(y, REGRESSED[q])
-            gpr = GaussianProcessRegressor(make_kernel(), alpha=1e-10, normalize_y=True,
-                                           n_restarts_optimizer=int(self.restarts), random_state=self.seed + i)
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")  # bound-hitting ConvergenceWarnings: the bounds are deliberate
-                gpr.fit(self.X_, tf.forward(kind, y))
+            z = tf.forward(kind, y)
+            # choose the feature set on single-start fits, then refit it with the restarts
+            fits = {f: fit_gp(X[f], z, 0, self.seed + i) for f in candidates}
+            best = max(candidates, key=lambda f: fits[f].log_marginal_likelihood_value_)
+            if self.restarts:
+                fits[best] = fit_gp(X[best], z, self.restarts, self.seed + i)
             self.train_outputs_[q] = y
             self.transforms_[q] = kind
-            self.log_marginal_likelihood_[q] = float(gpr.log_marginal_likelihood_value_)
-            self.posteriors_[q] = Posterior.from_sklearn(gpr, self.X_)
+            self.features_[q] = best
+            self.feature_log_marginal_likelihood_[q] = {f: float(g.log_marginal_likelihood_value_)
+                                                        for f, g in fits.items()}
+            self.log_marginal_likelihood_[q] = float(fits[best].log_marginal_likelihood_value_)
+            self.posteriors_[q] = Posterior.from_sklearn(fits[best], X[best])
         return self
+
+    @property
+    def n_train(self) -> int:
+        """Number of training samples (converged samples of the training set)."""
+        return int(np.size(self.train_inputs_["kappa"]))
+
+    def train_features(self, kind: str) -> np.ndarray:
+        """(n_train, 3) unit-cube features ``kind`` of the training inputs."""
+        return tf.features(*(self.train_inputs_[p] for p in PARAMETERS), self.bounds_, kind)
 
     # ------------------------------------------------------------------ predict
     @property
@@ -158,8 +186,9 @@ class Surrogate:
         """{qoi: (m, s)} latent Gaussian per point, for the regressed QoIs ``qois`` (default all)."""
         self._check_fitted()
         k, w, s = _check_points(kappa, width, speed)
-        X = tf.features(k, w, s, self.bounds_, self.features)
-        return {q: self.posteriors_[q].predict(X) for q in (qois or REGRESSED)}
+        wanted = list(qois or REGRESSED)
+        X = {f: tf.features(k, w, s, self.bounds_, f) for f in {self.features_[q] for q in wanted}}
+        return {q: self.posteriors_[q].predict(X[self.features_[q]]) for q in wanted}
 
     def predict(self, kappa, width, speed, qois=None) -> dict:
         """{qoi: {"mean", "median", "lower95", "upper95"}} arrays over the points (SI units).

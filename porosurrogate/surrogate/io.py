@@ -40,8 +40,8 @@ def _gp_metadata(model) -> str:
         "qoi": list(model.posteriors_), "derived": DERIVED,
         "transforms": model.transforms_, "units": model.units_,
         "bounds": {k: list(v) for k, v in model.bounds_.items()},
-        "features": model.features, "restarts": int(model.restarts), "seed": int(model.seed),
-        "mesh_level": model.mesh_level_,
+        "features": model.features_, "features_setting": model.features,
+        "restarts": int(model.restarts), "seed": int(model.seed), "mesh_level": model.mesh_level_,
         "kernel": "ConstantKernel * Matern(nu=2.5, anisotropic) + WhiteKernel; normalize_y; alpha=1e-10",
     }, sort_keys=True)
 
@@ -49,7 +49,7 @@ def _gp_metadata(model) -> str:
 def _write_gp(g, model, extra=None) -> None:
     """One level's GPs into the netCDF group (or root) ``g``; ``extra`` maps name -> per-QoI values."""
     names = list(model.posteriors_)
-    n, nf = len(model.X_), len(model.failed_inputs_["kappa"])
+    n, nf = model.n_train, len(model.failed_inputs_["kappa"])
     g.setncattr("metadata", _gp_metadata(model))
     for dim, size in (("qoi", len(names)), ("train", n), ("train2", n), ("feature", 3), ("failed", nf)):
         g.createDimension(dim, size)
@@ -114,8 +114,9 @@ def _read_gp(g, path: str, model, where: str = "", offset=None, extra=()):
         raise ParameterError(f"{path}{where} is truncated or corrupt ({type(exc).__name__}: {exc})") from None
     if sorted(names) != sorted(REGRESSED) or dict(meta.get("derived", {})) != DERIVED:
         raise ParameterError(f"{path}{where} regresses {names}: this porosurrogate expects {list(REGRESSED)}")
-    if meta.get("features") not in tf.FEATURES:
-        raise ParameterError(f"{path}{where}: features {meta.get('features')!r}, expected one of {tf.FEATURES}")
+    feats = meta.get("features")
+    if not isinstance(feats, dict) or set(feats) != set(names) or not set(feats.values()) <= set(tf.FEATURES):
+        raise ParameterError(f"{path}{where}: features {feats!r} must give one of {tf.FEATURES} per QoI")
     bad_tf = {q: t for q, t in meta.get("transforms", {}).items() if t not in tf.TRANSFORMS}
     if bad_tf or set(meta.get("transforms", {})) != set(names):
         raise ParameterError(f"{path}{where}: transforms {meta.get('transforms')!r} are not one of "
@@ -136,23 +137,25 @@ def _read_gp(g, path: str, model, where: str = "", offset=None, extra=()):
     if n < 4:
         raise ParameterError(f"{path}{where} holds {n} training points: at least 4 are needed")
 
-    model.features, model.restarts, model.seed = meta["features"], meta.get("restarts", 0), meta.get("seed", 0)
+    model.features, model.restarts, model.seed = (meta.get("features_setting", "auto"), meta.get("restarts", 0),
+                                                  meta.get("seed", 0))
+    model.features_ = dict(feats)
     model.bounds_ = {p: tuple(float(x) for x in meta["bounds"][p]) for p in PARAMETERS}
     model.train_inputs_ = {p: data[f"train_{p}"] for p in PARAMETERS}
     model.failed_inputs_ = {p: data[f"failed_{p}"] for p in PARAMETERS}
-    model.X_ = tf.features(*(model.train_inputs_[p] for p in PARAMETERS), model.bounds_, model.features)
     model.mesh_level_ = str(meta.get("mesh_level", "unknown"))
     model.units_ = dict(meta["units"])
     model.transforms_ = dict(meta["transforms"])
     model.train_outputs_, model.posteriors_, model.log_marginal_likelihood_ = {}, {}, {}
     for i, q in enumerate(names):
-        post = Posterior(X=model.X_, constant=data["constant"][i], length_scale=data["length_scale"][i],
+        X = model.train_features(model.features_[q])
+        post = Posterior(X=X, constant=data["constant"][i], length_scale=data["length_scale"][i],
                          noise=data["noise"][i], z_mean=data["z_mean"][i], z_std=data["z_std"][i],
                          alpha=data["alpha"][i], L=data["cholesky"][i])
         y = data["train_outputs"][i]
         target = tf.forward(model.transforms_[q], y)
         if offset is not None:
-            target = target - offset(q, i, model.X_)
+            target = target - offset(q, i, X)
         z = (target - post.z_mean) / post.z_std
         if post.factor_error() > 1e-6 or not np.all(np.isfinite(z)):
             raise ParameterError(f"{path}{where}: the stored factor of {q} does not match its training points and "

@@ -23,8 +23,6 @@ level (``mesh_level_``).
 
 from __future__ import annotations
 
-import warnings
-
 import numpy as np
 
 from ..params import ParameterError
@@ -45,10 +43,9 @@ class MultiFidelitySurrogate(Surrogate):
     kind = "gp-mf"
 
     def fit(self, low, high) -> "MultiFidelitySurrogate":
-        from sklearn.gaussian_process import GaussianProcessRegressor
         from tqdm import tqdm
 
-        from .gp import make_kernel
+        from .gp import fit_gp
 
         self.low_ = Surrogate(features=self.features, restarts=self.restarts, seed=self.seed,
                               verbose=self.verbose).fit(low)
@@ -61,7 +58,7 @@ class MultiFidelitySurrogate(Surrogate):
         raw = {p: np.asarray(high[p].values, float) for p in PARAMETERS}
         self.train_inputs_ = {p: raw[p][ok] for p in PARAMETERS}
         self.failed_inputs_ = {p: np.concatenate([lo.failed_inputs_[p], raw[p][status == 1]]) for p in PARAMETERS}
-        self.X_ = tf.features(*(self.train_inputs_[p] for p in PARAMETERS), self.bounds_, self.features)
+        self.features_ = dict(lo.features_)
         self.mesh_level_ = str(high.attrs.get("mesh_level", "unknown"))
         self.low_mesh_level_ = lo.mesh_level_
         self.fom_source_sha256_ = str(high.attrs.get("fom_source_sha256", "unrecorded"))
@@ -74,29 +71,23 @@ class MultiFidelitySurrogate(Surrogate):
             if not np.all(np.isfinite(z)):
                 raise ParameterError(f"high-fidelity QoI {q} has values outside the low level's {self.transforms_[q]} "
                                      "transform (or non-finite values)")
-            m_lo, _ = lo.posteriors_[q].predict(self.X_)
-
-            def fitted(rho, restarts):
-                gpr = GaussianProcessRegressor(make_kernel(), alpha=1e-10, normalize_y=True,
-                                               n_restarts_optimizer=restarts, random_state=self.seed + i)
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore")
-                    return gpr.fit(self.X_, z - rho * m_lo)
+            X = self.train_features(self.features_[q])
+            m_lo, _ = lo.posteriors_[q].predict(X)
 
             # (rho, mean) by generalised least squares under the residual GP's covariance, which is
             # refitted after each update (Le Gratiet & Garnier's universal co-kriging estimate)
             A = np.column_stack([m_lo, np.ones_like(m_lo)])
             rho = float(np.linalg.lstsq(A, z, rcond=None)[0][0])
             for _ in range(GLS_ROUNDS):
-                K = fitted(rho, 0).kernel_(self.X_) + 1e-10 * np.eye(z.size)
+                K = fit_gp(X, z - rho * m_lo, 0, self.seed + i).kernel_(X) + 1e-10 * np.eye(z.size)
                 WA = np.linalg.solve(K, A)
                 rho = float(np.linalg.solve(A.T @ WA, WA.T @ z)[0])
             rho = float(np.clip(rho, *RHO_BOUNDS))
-            gpr = fitted(rho, int(self.restarts))
+            gpr = fit_gp(X, z - rho * m_lo, self.restarts, self.seed + i)
             self.rho_[q] = rho
             self.train_outputs_[q] = y
             self.log_marginal_likelihood_[q] = float(gpr.log_marginal_likelihood_value_)
-            self.posteriors_[q] = Posterior.from_sklearn(gpr, self.X_)
+            self.posteriors_[q] = Posterior.from_sklearn(gpr, X)
         return self
 
     def _design_points(self) -> tuple[dict, dict]:
