@@ -249,7 +249,8 @@ def test_query_cli_json_and_batch(tmp_path, capsys):
     captured = capsys.readouterr()
     pts = json.loads(captured.out)["points"]
     assert [p["extrapolation"] for p in pts] == [False, True]
-    assert pts[0]["qoi"]["total_load"]["mean"] == pytest.approx(pt["qoi"]["total_load"]["mean"], rel=1e-12)
+    # the same point alone and in a batch: equal to round-off (k*.alpha loses ~1e-10 with large weights)
+    assert pts[0]["qoi"]["total_load"]["mean"] == pytest.approx(pt["qoi"]["total_load"]["mean"], rel=1e-8)
     assert "warning" in captured.err and "outside the training box in kappa" in captured.err
 
 
