@@ -32,6 +32,7 @@ import tempfile
 
 import numpy as np
 
+from ..fileschema import check_schema
 from ..params import ParameterError
 
 SCHEMA = "porosurrogate.snapshots"
@@ -352,19 +353,7 @@ def open_dataset(path: str):
             ds = ds.load()
     except Exception as exc:
         raise ParameterError(f"{path} is not a readable netCDF file ({type(exc).__name__})") from None
-    if ds.attrs.get("schema") != SCHEMA:
-        raise ParameterError(
-            f"{path} is not a porosurrogate snapshot dataset: global attribute schema = "
-            f"{ds.attrs.get('schema')!r}, expected {SCHEMA!r}")
-    raw = ds.attrs.get("schema_version")
-    try:
-        version = int(raw) if float(raw) == int(raw) else None  # 1 or 1.0, not 1.5 (int() would truncate it)
-    except (TypeError, ValueError, OverflowError):
-        version = None
-    if version != SCHEMA_VERSION:
-        shown = raw.item() if isinstance(raw, np.generic) else raw
-        raise ParameterError(
-            f"{path} has schema_version = {shown!r}: this porosurrogate reads schema_version {SCHEMA_VERSION}")
+    check_schema(path, ds.attrs, SCHEMA, SCHEMA_VERSION, "snapshot dataset")
     missing = [v for v in REQUIRED if v not in ds.variables]
     if missing:
         raise ParameterError(f"{path} lacks required variables {', '.join(missing)} (schema {SCHEMA_VERSION})")

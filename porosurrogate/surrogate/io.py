@@ -23,6 +23,7 @@ from datetime import datetime, timezone
 
 import numpy as np
 
+from ..fileschema import check_schema
 from ..params import ParameterError
 from . import transforms as tf
 from .posterior import Posterior
@@ -186,16 +187,7 @@ def load_surrogate(path: str):
         raise ParameterError(f"{path} is not a readable netCDF file ({type(exc).__name__})") from None
     with nc:
         attrs = {k: nc.getncattr(k) for k in nc.ncattrs()}
-        if attrs.get("schema") != SCHEMA:
-            raise ParameterError(f"{path} is not a porosurrogate surrogate model: schema = {attrs.get('schema')!r}, "
-                                 f"expected {SCHEMA!r}")
-        try:
-            version = int(attrs.get("schema_version"))
-        except (TypeError, ValueError):
-            version = None
-        if version != SCHEMA_VERSION:
-            raise ParameterError(f"{path} has schema_version = {attrs.get('schema_version')!r}: this porosurrogate "
-                                 f"reads version {SCHEMA_VERSION}")
+        check_schema(path, attrs, SCHEMA, SCHEMA_VERSION, "surrogate model")
         kind = attrs.get("kind")
         if kind not in KINDS:
             raise ParameterError(f"{path} has kind = {kind!r}, expected one of {', '.join(KINDS)}")
