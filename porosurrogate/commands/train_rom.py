@@ -15,30 +15,43 @@ def add_arguments(p):
     p.add_argument("--dataset", required=True, metavar="TRAIN.nc", help="snapshot dataset with fields (u, p)")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--tol", type=float, default=None,
-                   help="POD truncation: energy left out of each block (default 1e-6)")
-    g.add_argument("--size", type=int, default=None, help="POD truncation: modes per block (instead of --tol)")
+                   help="POD truncation: energy left out of each block (instead of --size)")
+    g.add_argument("--size", default=None,
+                   help="POD truncation: modes per block, N or NU,NP (default 60,62, capped at the snapshots)")
+    p.add_argument("--band-weight", type=float, default=None,
+                   help="weight of the contact band's displacement in the POD inner product (default 30; 1 = plain)")
     p.add_argument("--no-hyper", action="store_true", help="no hyper-reduction: every cell with weight 1 (slow)")
-    p.add_argument("--ecsw-tol", type=float, default=None, help="ECSW fit tolerance (default 1e-3)")
+    p.add_argument("--ecsw-tol", type=float, default=None, help="ECSW fit tolerance (default 3e-2)")
     p.add_argument("--out", required=True, metavar="ROM.nc", help="reduced model file to write (netCDF)")
     add_common_output(p)
 
 
 def run(args) -> int:
-    from ..rom.model import DEFAULT_ECSW_TOL, DEFAULT_TOL
+    from ..rom.model import DEFAULT_BAND_WEIGHT, DEFAULT_ECSW_TOL
     from ..rom.train import train_rom
 
-    tol = DEFAULT_TOL if args.tol is None and args.size is None else args.tol
+    tol = args.tol
     if tol is not None and not (math.isfinite(tol) and 0.0 < tol < 1.0):
         raise ParameterError(f"--tol = {tol} is out of range: allowed (0, 1)")
-    if args.size is not None and args.size < 1:
-        raise ParameterError(f"--size = {args.size} is out of range: allowed 1 ... the number of snapshots")
+    size = None
+    if args.size is not None:
+        try:
+            parts = [int(v) for v in str(args.size).split(",")]
+        except ValueError:
+            raise ParameterError(f"--size = {args.size!r} must be N or NU,NP (integers)") from None
+        if len(parts) not in (1, 2) or min(parts) < 1:
+            raise ParameterError(f"--size = {args.size!r} is out of range: N or NU,NP, each >= 1")
+        size = parts[0] if len(parts) == 1 else tuple(parts)
+    bw = DEFAULT_BAND_WEIGHT if args.band_weight is None else args.band_weight
+    if not (math.isfinite(bw) and bw > 0):
+        raise ParameterError(f"--band-weight = {bw} is out of range: allowed (0, inf)")
     etol = DEFAULT_ECSW_TOL if args.ecsw_tol is None else args.ecsw_tol
     if not (math.isfinite(etol) and 0.0 < etol < 1.0):
         raise ParameterError(f"--ecsw-tol = {etol} is out of range: allowed (0, 1)")
     if not args.out.endswith(".nc"):
         raise ParameterError(f"--out {args.out!r} must name a netCDF file (.nc)")
-    rom = train_rom(args.dataset, tol=tol, size=args.size, hyper=not args.no_hyper, progress=not args.quiet,
-                    ecsw_tol=etol)
+    rom = train_rom(args.dataset, tol=tol, size=size, hyper=not args.no_hyper, progress=not args.quiet,
+                    ecsw_tol=etol, band_weight=bw)
     rom.save(args.out)
     if args.plot:
         from ..rom.plots import plot_singular_values

@@ -19,8 +19,11 @@ from .sampled import W_REF, SampledBearing
 from .solve import reduced_newton
 
 KIND = "rom"
-DEFAULT_TOL = 1e-6  # energy left out of each POD block
-DEFAULT_ECSW_TOL = 1e-3  # relative residual of the ECSW fit on the training states
+DEFAULT_TOL = None  # POD truncation by energy: off by default (the default is DEFAULT_SIZE)
+DEFAULT_SIZE = (60, 62)  # modes (u, p), capped at the number of snapshots: measured on the 124 coarse
+# training samples, 30 u modes (tol 1e-5) gave 2-4x the p error of 60 (the gap is what needs them)
+DEFAULT_ECSW_TOL = 3e-2  # relative residual of the ECSW fit: 0.1 / 0.05 / 0.03 gave 494 / 730 / 889 cells
+DEFAULT_BAND_WEIGHT = 30.0  # weight of the contact band's displacement in the POD inner product
 PARAMS = ("kappa", "width", "speed")
 QOI_MAIN = ("fluid_load_bs", "solid_load_bs", "fluid_load_ls", "solid_load_ls", "total_load", "peak_pressure")
 

@@ -11,7 +11,7 @@ import numpy as np
 from ..params import BearingGeometry, Material, ParameterError
 from .basis import pod, projection_error, states_from_dataset
 from .ecsw import nnls_tolerance
-from .model import DEFAULT_ECSW_TOL, DEFAULT_TOL, ReducedModel, scaled_parameters
+from .model import DEFAULT_BAND_WEIGHT, DEFAULT_ECSW_TOL, DEFAULT_SIZE, DEFAULT_TOL, ReducedModel, scaled_parameters
 from .reduced import ReducedOperator
 from .sampled import W_REF, SampledBearing, extract
 
@@ -56,7 +56,7 @@ def _bar(progress, total, desc):
 def train_rom(dataset, tol: float | None = DEFAULT_TOL, size=None, hyper: bool = True, progress: bool = True,
               ecsw_tol: float = DEFAULT_ECSW_TOL, allow_stale: bool = False, indicator_vertices: int = 40,
               vm_per_state: int = 4, perturbation: float = 0.25, max_active: int | None = None,
-              indices=None, max_rows: int = 9000, ecsw_checkpoints=(), band_weight: float = 1.0) -> ReducedModel:
+              indices=None, max_rows: int = 9000, ecsw_checkpoints=(), band_weight: float = DEFAULT_BAND_WEIGHT) -> ReducedModel:
     """Train a reduced model on the converged samples of a snapshot dataset (an xarray
     Dataset from ``snapshots.store.open_dataset``, or its path).
 
@@ -83,10 +83,10 @@ def train_rom(dataset, tol: float | None = DEFAULT_TOL, size=None, hyper: bool =
         if bad.size:
             raise ParameterError(f"training indices {bad.tolist()} are not converged samples of the dataset")
         ok = indices
-    if size is not None and tol is not None and tol != DEFAULT_TOL:
+    if size is not None and tol is not None:
         raise ParameterError("give --tol or --size, not both")
-    if size is not None:
-        tol = None
+    if size is None and tol is None:
+        size = tuple(min(n, len(ok)) for n in DEFAULT_SIZE)
     level = str(ds.attrs.get("mesh_level", ""))
     mat = _material_from_attrs(ds)
     L, G = 1e-3, mat.shear_modulus
