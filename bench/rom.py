@@ -129,6 +129,9 @@ def main(argv=None):
     ap.add_argument("--size-points", type=int, default=0, help="test points in the size study (0 = all)")
     ap.add_argument("--no-unreduced", action="store_true", help="skip the --no-hyper model (slow online)")
     ap.add_argument("--no-gp", action="store_true", help="skip the GP surrogate of the QoIs")
+    ap.add_argument("--unreduced-points", type=int, default=0,
+                    help="test points for the no-hyper model in the main table (0 = all)")
+    ap.add_argument("--only-sizes", action="store_true", help="only the error-vs-size study")
     ap.add_argument("--plot", default="")
     ap.add_argument("--json", default="")
     a = ap.parse_args(argv)
@@ -145,6 +148,8 @@ def main(argv=None):
     res["offline_seconds"] = rom.meta["offline_seconds"] if not a.rom else None
     print(f"reduced model: basis u {rom.r_u} + p {rom.r_p}; sampled {rom.sampled_elements}; "
           f"ECSW {rom.meta['ecsw']}; offline {rom.meta['offline_seconds']:.0f} s")
+    if a.only_sizes:
+        return size_study(a, rom, test, te_idx, res)
     # projection floor
     Xte = states_from_dataset(test, te_idx, rom.length, rom.stress)
     nu = rom.n_u
@@ -155,8 +160,19 @@ def main(argv=None):
     models = {"ROM (ECSW)": (err, fe)}
     if not a.no_unreduced:
         rom_u = unreduced(rom)
-        sols_u = solve_all(rom_u, test, te_idx, "ROM (no hyper)")
-        models["ROM (no hyper)"] = (qoi_errors(sols_u, test, te_idx), fields_of(sols_u, rom_u, test, te_idx))
+        ui = np.arange(te_idx.size) if not a.unreduced_points else np.linspace(
+            0, te_idx.size - 1, a.unreduced_points).round().astype(int)
+        sols_u = [None] * te_idx.size
+        for j, so in zip(ui, solve_all(rom_u, test, te_idx[ui], "ROM (no hyper)")):
+            sols_u[j] = so
+        eu_ = qoi_errors(sols_u, test, te_idx)
+        fu_ = fields_of(sols_u, rom_u, test, te_idx)
+        models[f"ROM (no hyper, {ui.size} points)"] = (eu_, fu_)
+        both = [j for j in ui if sols[j] is not None and sols_u[j] is not None]
+        res["hyper_vs_nohyper_same_points"] = {"n": len(both), "p_median_hyper": float(np.median(fe["p"][both])),
+                                               "p_median_nohyper": float(np.median(fu_["p"][both]))}
+        print(f"(same {len(both)} points: p median ECSW {np.median(fe['p'][both]) * 100:.2f} %, no hyper "
+              f"{np.median(fu_['p'][both]) * 100:.2f} %, floor {np.median(floor['p'][both]) * 100:.2f} %)")
     base = pod_gp_baseline(rom, train, test, tr_idx, te_idx)
     models["POD + GP (fields)"] = ({}, base)
     if not a.no_gp:
@@ -203,37 +219,48 @@ def main(argv=None):
                            for lab, (e, f) in models.items()},
                 "sampled_elements": rom.sampled_elements, "basis": [rom.r_u, rom.r_p]})
     if a.fom:
-        pts = te_idx[: a.fom]
-        fr = fom_resolve(rom, test, pts, online[: a.fom])
+        sel = np.linspace(0, te_idx.size - 1, a.fom).round().astype(int)  # spread over the test set
+        pts = te_idx[sel]
+        fr = fom_resolve(rom, test, pts, online)
         print(f"FOM at {len(pts)} test points: cold median {fr['fom_cold_time']:.1f} s (speedup {fr['speedup_cold']:.0f}), "
               f"seeded median {fr['fom_seeded_time']:.1f} s (speedup {fr['speedup_seeded']:.0f}); seed: {fr['fom_seed']}")
         res["fom"] = fr
     if a.sizes:
-        sizes = [int(s) for s in a.sizes.split(",")]
-        sub = te_idx if not a.size_points else te_idx[np.linspace(0, te_idx.size - 1, a.size_points).round().astype(int)]
-        Xs = states_from_dataset(test, sub, rom.length, rom.stress)
-        study = []
-        for n in sizes + [None]:
-            ru, rp = (rom.r_u, rom.r_p) if n is None else (min(n, rom.r_u), min(n, rom.r_p))
-            rh = rom if n is None else truncated(rom, ru, rp)
-            row = {"r_u": ru, "r_p": rp,
-                   "floor_p": projection_error(rom.V[nu:, rom.r_u:rom.r_u + rp], Xs[nu:]).tolist(),
-                   "floor_u": projection_error(rom.V[:nu, :ru], Xs[:nu]).tolist()}
-            for lab, m in (("hyper", rh), ("nohyper", None if a.no_unreduced else unreduced(rh))):
-                if m is None:
-                    continue
-                ss = solve_all(m, test, sub, f"size {ru}+{rp} {lab}")
-                e = qoi_errors(ss, test, sub)
-                f = fields_of(ss, m, test, sub)
-                row[lab] = {"p": f["p"].tolist(), "u": f["u"].tolist(),
-                            "qoi": np.nanmax(np.vstack([e[q] for q in QOI_MAIN]), axis=0).tolist()}
-            study.append(row)
-            print(f"size {ru}+{rp}: p floor {fmt(row['floor_p'])}; " + "; ".join(
-                f"{lab} p {fmt(row[lab]['p'])} qoi {fmt(row[lab]['qoi'])}" for lab in ("hyper", "nohyper") if lab in row))
-        res["size_study"] = study
-        if a.plot:
-            plot_study(study, a.plot)
+        size_study(a, rom, test, te_idx, res)
     if a.json:
+        with open(a.json, "w") as fh:
+            json.dump(res, fh, indent=1, default=float)
+    return 0
+
+
+def size_study(a, rom, test, te_idx, res):
+    nu = rom.n_u
+    sizes = [int(s) for s in a.sizes.split(",")] if a.sizes else []
+    sub = te_idx if not a.size_points else te_idx[np.linspace(0, te_idx.size - 1, a.size_points).round().astype(int)]
+    Xs = states_from_dataset(test, sub, rom.length, rom.stress)
+    study = []
+    for n in sizes + [None]:
+        ru, rp = (rom.r_u, rom.r_p) if n is None else (min(n, rom.r_u), min(n, rom.r_p))
+        rh = rom if n is None else truncated(rom, ru, rp)
+        row = {"r_u": ru, "r_p": rp,
+               "floor_p": projection_error(rom.V[nu:, rom.r_u:rom.r_u + rp], Xs[nu:]).tolist(),
+               "floor_u": projection_error(rom.V[:nu, :ru], Xs[:nu]).tolist()}
+        for lab, m in (("hyper", rh), ("nohyper", None if a.no_unreduced else unreduced(rh))):
+            if m is None:
+                continue
+            ss = solve_all(m, test, sub, f"size {ru}+{rp} {lab}")
+            e = qoi_errors(ss, test, sub)
+            f = fields_of(ss, m, test, sub)
+            row[lab] = {"p": f["p"].tolist(), "u": f["u"].tolist(),
+                        "qoi": np.nanmax(np.vstack([e[q] for q in QOI_MAIN]), axis=0).tolist()}
+        study.append(row)
+        print(f"size {ru}+{rp}: p floor {fmt(row['floor_p'])}; u floor {fmt(row['floor_u'])}; " + "; ".join(
+            f"{lab} p {fmt(row[lab]['p'])} u {fmt(row[lab]['u'])} qoi {fmt(row[lab]['qoi'])}"
+            for lab in ("hyper", "nohyper") if lab in row), flush=True)
+    res["size_study"] = study
+    if a.plot:
+        plot_study(study, a.plot)
+    if a.json and a.only_sizes:
         with open(a.json, "w") as fh:
             json.dump(res, fh, indent=1, default=float)
     return 0
