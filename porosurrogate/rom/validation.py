@@ -98,7 +98,9 @@ def fom_resolve(model, ds, indices, online) -> dict:
 
     import os
 
-    cold, seeded = [], []
+    from ..fom.newton import ConvergenceError
+
+    cold, seeded, failed = [], [], []
     train = None
     src = model.meta.get("dataset", "")
     if isinstance(src, str) and os.path.isfile(src):
@@ -110,8 +112,13 @@ def fom_resolve(model, ds, indices, online) -> dict:
         mat = model.material.replace(kappa=k)
         geo = BearingGeometry(width=w, speed=om, interference=model.interference)
         t0 = time.perf_counter()
-        solve_bearing(mat, geo, mesh=model.meta["mesh_level"], options=model.options)
-        cold.append(time.perf_counter() - t0)
+        try:
+            solve_bearing(mat, geo, mesh=model.meta["mesh_level"], options=model.options)
+            cold.append(time.perf_counter() - t0)
+        except ConvergenceError as exc:  # the start-up cannot reach every point: kept apart
+            cold.append(float("nan"))
+            failed.append({"index": int(i), "kind": "cold", "seconds": time.perf_counter() - t0,
+                           "message": str(exc)[:300]})
         j = model.nearest(k, w, om)
         if train is not None:  # the nearest training sample's stored state
             from .basis import states_from_dataset
@@ -124,10 +131,16 @@ def fom_resolve(model, ds, indices, online) -> dict:
 
         init = SimpleNamespace(x=x0, kappa=float(model.arrays["train_kappa"][j]))
         t0 = time.perf_counter()
-        solve_bearing(mat, geo, mesh=model.meta["mesh_level"], options=model.options, initial=init)
-        seeded.append(time.perf_counter() - t0)
-    on = float(np.median(online))
-    return {"fom_cold_time": float(np.median(cold)), "speedup_cold": float(np.median(cold)) / on,
-            "fom_seeded_time": float(np.median(seeded)), "speedup_seeded": float(np.median(seeded)) / on,
+        try:
+            solve_bearing(mat, geo, mesh=model.meta["mesh_level"], options=model.options, initial=init)
+            seeded.append(time.perf_counter() - t0)
+        except ConvergenceError as exc:
+            seeded.append(float("nan"))
+            failed.append({"index": int(i), "kind": "seeded", "seconds": time.perf_counter() - t0,
+                           "message": str(exc)[:300]})
+    on = float(np.nanmedian(online))
+    mc, ms = float(np.nanmedian(cold)), float(np.nanmedian(seeded))
+    return {"fom_cold_time": mc, "speedup_cold": mc / on,
+            "fom_seeded_time": ms, "speedup_seeded": ms / on, "fom_failures": failed,
             "fom_cold_times": cold, "fom_seeded_times": seeded,
             "fom_seed": "training dataset state" if train is not None else "training state reconstructed from the basis"}
