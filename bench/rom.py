@@ -285,7 +285,7 @@ def plot_study(study, path):
     axs[1].semilogy(r, [med(s["hyper"]["qoi"]) for s in study], "o-", label="ROM, ECSW")
     if "nohyper" in study[0]:
         axs[1].semilogy(r, [med(s["nohyper"]["qoi"]) for s in study], "s-", label="ROM, no hyper")
-    axs[1].set_title("max over loads + peak p of the relative QoI error (median)")
+    axs[1].set_title("QoI error: max over loads and peak p (median)")
     for ax in axs:
         ax.set_xlabel("reduced dimension r_u + r_p")
         ax.grid(True, which="both", alpha=0.3)
