@@ -43,10 +43,12 @@ def fit_gp(X: np.ndarray, z: np.ndarray, restarts: int, seed: int):
     """A fitted ``GaussianProcessRegressor`` of latent outputs z on features X (``make_kernel``,
     normalize_y, jitter 1e-10, ``restarts`` restarts from random states of ``seed``)."""
     from sklearn.gaussian_process import GaussianProcessRegressor
+    from threadpoolctl import threadpool_limits
 
     gpr = GaussianProcessRegressor(make_kernel(), alpha=1e-10, normalize_y=True,
                                    n_restarts_optimizer=int(restarts), random_state=seed)
-    with warnings.catch_warnings():
+    # one BLAS thread: the matrices are ~100 x 100, and threads only contend (7x slower on a busy core)
+    with warnings.catch_warnings(), threadpool_limits(1):
         warnings.simplefilter("ignore")  # bound-hitting ConvergenceWarnings: the bounds are deliberate
         return gpr.fit(X, z)
 
