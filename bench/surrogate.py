@@ -140,10 +140,11 @@ def main():
     print(f"|{'-' * 46}|{'-' * 12}|{'-' * 10}|")
     for name, t, target in (("one query, in process (all 12 QoIs)", q1, 2e-3),
                             ("100 x 100 map, in process (2 QoIs + flags)", map_t, 1.0),
-                            ("fit on the training set (5 restarts, 10 GPs)", fit_time, 60.0),
+                            ("fit on the training set (auto, 5 restarts)", fit_time, 60.0),
                             ("`porosurrogate query` from the shell", query_t, 1.5),
                             ("`python -c 'import numpy'` (baseline)", numpy_t, float("nan"))):
-        print(f"| {name:<44} | {t:>9.4g}s | {target:>7.3g}s |")
+        shown = f"{target:>7.3g}s" if np.isfinite(target) else f"{'-':>8}"
+        print(f"| {name:<44} | {t:>9.4g}s | {shown} |")
     print(f"shell query / numpy import = {query_t / numpy_t:.2f}")
 
     # ------------------------------------------------------------------ accuracy
