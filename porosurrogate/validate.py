@@ -9,13 +9,15 @@ and returns one JSON shape (DESIGN.md §8)::
 
     {"model", "n_test", "dataset", "mesh_level",
      "qoi": {NAME: {"median_rel_error", "max_rel_error", "median_abs_error", "max_abs_error",
-                    "units", ["coverage95"], ["median_total_load_error", "max_total_load_error"]}},
+                    "n_answered", "units", ["coverage95"],
+                    ["median_total_load_error", "max_total_load_error"]}},
      "query_time", ...extras}
 
 Relative error |ŷ − y| / |y|; absolute error |ŷ − y| in the QoI's units; for the loads also
 |ŷ − y| / (total load), since a small load's relative error is harsh (the solid LS load is
 ~0.4 % of the wall load at mid κ).  ``coverage95`` is the fraction of test points with
-lower95 ≤ y ≤ upper95.  ``query_time`` is the median wall time [s] of one single-point
+lower95 ≤ y ≤ upper95.  A point the model gives no answer for (NaN, e.g. a reduced solve that
+did not converge) is left out of these figures and counted: ``n_answered`` of ``n_test``.  ``query_time`` is the median wall time [s] of one single-point
 ``predict`` call, what a user's query costs.
 """
 
@@ -93,7 +95,9 @@ def single_point_time(model, dataset, indices, repeat: int = 3) -> float:
 
 
 def qoi_errors(pred: dict, dataset, indices, names) -> tuple[dict, dict]:
-    """Per-QoI error summary and the per-point relative errors."""
+    """Per-QoI error summary and the per-point relative errors (NaN where the model gave no
+    answer, e.g. a reduced solve that failed; the summary is over the answered points and
+    ``n_answered`` says how many)."""
     out, rel_all = {}, {}
     total = np.asarray(dataset["total_load"].values, float)[indices]
     for q in names:
@@ -102,15 +106,17 @@ def qoi_errors(pred: dict, dataset, indices, names) -> tuple[dict, dict]:
         err = np.abs(m - y)
         rel = err / np.abs(y)
         rel_all[q] = rel
-        entry = {"median_rel_error": float(np.median(rel)), "max_rel_error": float(rel.max()),
-                 "median_abs_error": float(np.median(err)), "max_abs_error": float(err.max()),
-                 "units": str(dataset[q].attrs.get("units", "1"))}
-        if q in LOADS:
-            entry["median_total_load_error"] = float(np.median(err / total))
-            entry["max_total_load_error"] = float((err / total).max())
-        if "lower95" in pred[q]:
-            inside = (pred[q]["lower95"] <= y) & (y <= pred[q]["upper95"])
-            entry["coverage95"] = float(inside.mean())
+        ok = np.isfinite(m)
+        entry = {"n_answered": int(ok.sum()), "units": str(dataset[q].attrs.get("units", "1"))}
+        if ok.any():
+            entry.update({"median_rel_error": float(np.median(rel[ok])), "max_rel_error": float(rel[ok].max()),
+                          "median_abs_error": float(np.median(err[ok])), "max_abs_error": float(err[ok].max())})
+            if q in LOADS:
+                entry["median_total_load_error"] = float(np.median(err[ok] / total[ok]))
+                entry["max_total_load_error"] = float((err[ok] / total[ok]).max())
+            if "lower95" in pred[q]:
+                inside = (pred[q]["lower95"][ok] <= y[ok]) & (y[ok] <= pred[q]["upper95"][ok])
+                entry["coverage95"] = float(inside.mean())
         out[q] = entry
     return out, rel_all
 

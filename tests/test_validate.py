@@ -73,6 +73,12 @@ def test_qoi_errors_counts_coverage_at_the_bounds():
     np.testing.assert_allclose(rel["fluid_load_bs"], [0.0, 0.5, 1.0])
     assert e["coverage95"] == pytest.approx(1 / 3)  # a bound equal to the truth counts as inside
     assert e["max_total_load_error"] == pytest.approx(0.25)
+    assert e["n_answered"] == 3
+    # a point without an answer (a failed reduced solve) is counted and left out, not a NaN median
+    pred["fluid_load_bs"]["mean"][1] = np.nan
+    e = qoi_errors(pred, ds, np.arange(3), ["fluid_load_bs"])[0]["fluid_load_bs"]
+    assert e["n_answered"] == 2 and e["median_rel_error"] == pytest.approx(0.5)
+    assert e["max_rel_error"] == pytest.approx(1.0) and e["coverage95"] == pytest.approx(0.5)
 
 
 def test_bad_model_file(tmp_path, capsys):

@@ -28,9 +28,13 @@ def _table(rep: dict) -> str:
              f"({rep['mesh_level']} mesh); {t * 1e3:.3g} ms per point",
              f"  {'QoI':<24} {'median rel':>10} {'max rel':>9} {'max abs':>10} {'coverage95':>10}  units"]
     for q, e in rep["qoi"].items():
+        if not e["n_answered"]:
+            lines.append(f"  {q:<24} no answer at any test point")
+            continue
         cov = f"{e['coverage95']:.2f}" if "coverage95" in e else "-"
+        missing = "" if e["n_answered"] == rep["n_test"] else f"  ({rep['n_test'] - e['n_answered']} not answered)"
         lines.append(f"  {q:<24} {e['median_rel_error']:>10.2%} {e['max_rel_error']:>9.2%} "
-                     f"{e['max_abs_error']:>10.3g} {cov:>10}  {e['units']}")
+                     f"{e['max_abs_error']:>10.3g} {cov:>10}  {e['units']}{missing}")
     for key in ("speedup", "speedup_cold", "speedup_seeded"):
         if key in rep:
             lines.append(f"  {key}: {rep[key]:.3g}")
