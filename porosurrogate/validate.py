@@ -104,7 +104,8 @@ def qoi_errors(pred: dict, dataset, indices, names) -> tuple[dict, dict]:
         y = np.asarray(dataset[q].values, float)[indices]
         m = np.asarray(pred[q]["mean"], float)
         err = np.abs(m - y)
-        rel = err / np.abs(y)
+        with np.errstate(divide="ignore", invalid="ignore"):  # a true value of 0: 0 if matched, else inf
+            rel = np.where(y != 0, err / np.abs(y), np.where(err == 0, 0.0, np.inf))
         rel_all[q] = rel
         ok = np.isfinite(m)
         entry = {"n_answered": int(ok.sum()), "units": str(dataset[q].attrs.get("units", "1"))}

@@ -218,3 +218,30 @@ def test_cli_errors_are_one_line_exit_2(tmp_path):
     p = subprocess.run(cmd, capture_output=True, text=True, env=env)
     assert p.returncode == 2 and "--tol" in p.stderr
     assert not (tmp_path / "r.nc").exists()
+
+
+def test_rom_and_validate_commands_on_training_samples(rom, train_ds, few, tmp_path, capsys):
+    """`rom` and `validate --model ROM.nc` end to end: at samples the basis was built from, the
+    reduced answers are the dataset's, and the report has the reduced model's keys."""
+    import json
+
+    from porosurrogate.cli import main
+
+    path = str(tmp_path / "rom.nc")
+    rom.save(path)
+    i = int(few[1])
+    k, w, s = (float(train_ds[p].values[i]) for p in ("kappa", "width", "speed"))
+    assert main(["rom", "--model", path, "--kappa", repr(k), "--width", repr(w), "--speed", repr(s),
+                 "--json", "-", "--quiet"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    for key in ("online_time", "reduced_dimension", "sampled_elements", "error_indicator"):
+        assert key in out, key
+    assert out["total_load"] == pytest.approx(float(train_ds["total_load"].values[i]), rel=1e-3)
+    subset = tmp_path / "subset.nc"
+    train_ds.isel(sample=few[:3]).to_netcdf(subset, engine="netcdf4")
+    assert main(["validate", "--model", path, "--dataset", str(subset), "--json", "-", "--quiet"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["model"] == "rom" and rep["n_test"] == 3
+    assert rep["qoi"]["total_load"]["max_rel_error"] < 1e-2
+    for key in ("online_time", "fom_time", "speedup"):
+        assert rep[key] > 0, key
