@@ -245,3 +245,23 @@ def test_rom_and_validate_commands_on_training_samples(rom, train_ds, few, tmp_p
     assert rep["qoi"]["total_load"]["max_rel_error"] < 1e-2
     for key in ("online_time", "fom_time", "speedup"):
         assert rep[key] > 0, key
+
+
+def test_train_rom_command_writes_model_and_figure(train_ds, few, tmp_path, capsys):
+    """`train-rom` on a five-sample dataset without hyper-reduction: the model file loads, the
+    singular-value figure is written, and the JSON states the sizes asked for."""
+    import json
+
+    from porosurrogate.cli import main
+    from porosurrogate.rom import load_rom
+
+    subset = tmp_path / "five.nc"
+    train_ds.isel(sample=few).to_netcdf(subset, engine="netcdf4")
+    out, png = tmp_path / "r.nc", tmp_path / "sv.png"
+    assert main(["train-rom", "--dataset", str(subset), "--size", "4", "--no-hyper", "--out", str(out),
+                 "--plot", str(png), "--json", "-", "--quiet"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["model"] == "rom" and rep["basis"] == {"u": 4, "p": 4} and rep["reduced_dimension"] == 8
+    assert rep["sampled_elements"]["cells"] == rep["sampled_elements"]["cells_total"]  # no hyper-reduction
+    assert png.stat().st_size > 10_000
+    assert load_rom(str(out)).kind == "rom"
