@@ -231,11 +231,16 @@ def test_rom_and_validate_commands_on_training_samples(rom, train_ds, few, tmp_p
     rom.save(path)
     i = int(few[1])
     k, w, s = (float(train_ds[p].values[i]) for p in ("kappa", "width", "speed"))
+    vtu = tmp_path / "r.vtu"
     assert main(["rom", "--model", path, "--kappa", repr(k), "--width", repr(w), "--speed", repr(s),
-                 "--json", "-", "--quiet"]) == 0
+                 "--json", "-", "--quiet", "--check", "--vtu", str(vtu)]) == 0
     out = json.loads(capsys.readouterr().out)
-    for key in ("online_time", "reduced_dimension", "sampled_elements", "error_indicator"):
+    for key in ("online_time", "reduced_dimension", "sampled_elements", "error_indicator", "full_residual"):
         assert key in out, key
+    import meshio
+
+    mesh = meshio.read(vtu)
+    assert "p" in mesh.point_data or any("p" == k.lower() for k in mesh.point_data), list(mesh.point_data)
     assert out["total_load"] == pytest.approx(float(train_ds["total_load"].values[i]), rel=1e-3)
     subset = tmp_path / "subset.nc"
     train_ds.isel(sample=few[:3]).to_netcdf(subset, engine="netcdf4")
