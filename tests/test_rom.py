@@ -240,7 +240,7 @@ def test_rom_and_validate_commands_on_training_samples(rom, train_ds, few, tmp_p
     import meshio
 
     mesh = meshio.read(vtu)
-    assert "p" in mesh.point_data or any("p" == k.lower() for k in mesh.point_data), list(mesh.point_data)
+    assert {"u", "p"} <= set(mesh.point_data), list(mesh.point_data)
     assert out["total_load"] == pytest.approx(float(train_ds["total_load"].values[i]), rel=1e-3)
     subset = tmp_path / "subset.nc"
     train_ds.isel(sample=few[:3]).to_netcdf(subset, engine="netcdf4")
