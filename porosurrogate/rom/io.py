@@ -14,6 +14,7 @@ import json
 
 import numpy as np
 
+from ..fileschema import check_schema
 from ..params import ParameterError
 
 SCHEMA = "porosurrogate.rom"
@@ -87,22 +88,16 @@ def load_rom(path: str, check_fom: bool = True):
 
         with netCDF4.Dataset(path, "r") as nc:
             attrs = {k: nc.getncattr(k) for k in nc.ncattrs()}
-            if attrs.get("schema") != SCHEMA or attrs.get("kind") != KIND:
-                raise ParameterError(f"{path} is not a porosurrogate reduced model: schema = {attrs.get('schema')!r}, "
-                                     f"kind = {attrs.get('kind')!r} (expected {SCHEMA!r}, {KIND!r})")
+            check_schema(path, attrs, SCHEMA, SCHEMA_VERSION, "reduced model")
+            if attrs.get("kind") != KIND:
+                raise ParameterError(f"{path} is not a porosurrogate reduced model: kind = {attrs.get('kind')!r} "
+                                     f"(expected {KIND!r})")
             nc.set_auto_mask(False)
             arrays = {name: np.array(v[...]) for name, v in nc.variables.items()}
     except ParameterError:
         raise
     except Exception as exc:
         raise ParameterError(f"{path} is not a readable netCDF file ({type(exc).__name__})") from None
-    try:
-        version = int(attrs.get("schema_version"))
-    except (TypeError, ValueError):
-        version = None
-    if version != SCHEMA_VERSION:
-        raise ParameterError(f"{path} has schema_version = {attrs.get('schema_version')!r}: "
-                             f"this porosurrogate reads {SCHEMA_VERSION}")
     missing = [n for n in REQUIRED if n not in arrays]
     if missing or "meta_json" not in attrs or "content_sha256" not in attrs:
         raise ParameterError(f"{path} lacks {', '.join(missing) or 'its metadata'}: not a complete reduced model")
