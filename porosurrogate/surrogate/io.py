@@ -202,15 +202,14 @@ def load_surrogate(path: str):
             _read_gp(nc["low"], path, low, where=" (group low)")
             model = MultiFidelitySurrogate()
             model.low_ = low
-            rho = {}
+            high = nc["high"]
+            rho = np.asarray(high["rho"][...], float) if "rho" in high.variables else None  # checked in _read_gp
 
             def offset(q, i, X):
-                rho[q] = float(nc["high"]["rho"][i]) if "rho" in nc["high"].variables else np.nan
-                return rho[q] * low.posteriors_[q].predict(X)[0]
+                return rho[i] * low.posteriors_[q].predict(X)[0]
 
-            _read_gp(nc["high"], path, model, where=" (group high)", offset=offset, extra=("rho",))
-            model.rho_ = rho
-            model.low_mesh_level_ = low.mesh_level_
+            stored = _read_gp(high, path, model, where=" (group high)", offset=offset, extra=("rho",))
+            model.rho_ = {q: float(r) for q, r in zip(model.posteriors_, stored["rho"])}
     model.mesh_level_ = str(attrs.get("mesh_level", model.mesh_level_))
     model.fom_source_sha256_ = str(attrs.get("fom_source_sha256", "unrecorded"))
     return model

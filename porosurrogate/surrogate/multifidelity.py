@@ -60,7 +60,6 @@ class MultiFidelitySurrogate(Surrogate):
         self.failed_inputs_ = {p: np.concatenate([lo.failed_inputs_[p], raw[p][status == 1]]) for p in PARAMETERS}
         self.features_ = dict(lo.features_)
         self.mesh_level_ = str(high.attrs.get("mesh_level", "unknown"))
-        self.low_mesh_level_ = lo.mesh_level_
         self.fom_source_sha256_ = str(high.attrs.get("fom_source_sha256", "unrecorded"))
         self.units_ = dict(lo.units_)
         self.transforms_ = dict(lo.transforms_)
@@ -89,6 +88,11 @@ class MultiFidelitySurrogate(Surrogate):
             self.log_marginal_likelihood_[q] = float(gpr.log_marginal_likelihood_value_)
             self.posteriors_[q] = Posterior.from_sklearn(gpr, X)
         return self
+
+    @property
+    def low_mesh_level_(self) -> str:
+        """The mesh level of the low-fidelity data."""
+        return self.low_.mesh_level_
 
     def _design_points(self) -> tuple[dict, dict]:
         lo = self.low_
