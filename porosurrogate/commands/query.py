@@ -8,7 +8,7 @@ from __future__ import annotations
 import sys
 import warnings
 
-from ..params import WIDTH_RANGE, ParameterError
+from ..params import ParameterError
 from .common import report, write_json
 
 NAME = "query"
@@ -41,16 +41,12 @@ def load_default(path):
 
 def check_point(kappa, width, speed):
     """One-line errors for a design point given on the command line."""
-    import math
+    from ..snapshots.design import check_value
 
-    for name, v, unit in (("kappa", kappa, "m^2"), ("width", width, "m"), ("speed", speed, "rad/s")):
+    for name, v in (("kappa", kappa), ("width", width), ("speed", speed)):
         if v is None:
             raise ParameterError(f"--{name} is required (or give --points CSV)")
-        if not math.isfinite(v) or v <= 0:
-            raise ParameterError(f"{name} = {v} is out of range: allowed (0, inf) {unit}")
-    if not WIDTH_RANGE[0] <= width <= WIDTH_RANGE[1]:
-        raise ParameterError(f"width = {width:g} m is out of range: allowed [{WIDTH_RANGE[0]:g}, "
-                             f"{WIDTH_RANGE[1]:g}] m (the reference mesh map)")
+        check_value(name, v)
 
 
 def _table(model, path, points, answer) -> str:

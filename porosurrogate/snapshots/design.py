@@ -53,6 +53,16 @@ def _finite_positive(name: str, value: float, where: str = "") -> float:
     return v
 
 
+def check_value(name: str, value, where: str = "") -> float:
+    """One design value as a float: finite and positive, a width also inside the reference-mesh
+    map's range; the one-line error names the value, ``where`` it came from and the range."""
+    v = _finite_positive(name, value, where)
+    if name == "width" and not WIDTH_RANGE[0] <= v <= WIDTH_RANGE[1]:
+        raise ParameterError(f"width = {v:g} m{where} is out of range: allowed "
+                             f"[{WIDTH_RANGE[0]:g}, {WIDTH_RANGE[1]:g}] m (the reference mesh map)")
+    return v
+
+
 def check_bounds(bounds: dict | None) -> dict:
     """Complete ``bounds`` {name: (lo, hi)} [SI] with the defaults and validate them."""
     out = dict(DEFAULT_BOUNDS)
@@ -233,12 +243,7 @@ def from_csv(path: str, bounds: dict | None = None) -> Design:
         if len(row) != 3:
             raise ParameterError(f"{path}:{lineno}: expected 3 values, found {len(row)}")
         for name, value in zip(header, row):
-            v = _finite_positive(name, value.strip(), f" on line {lineno} of {path}")
-            if name == "width" and not WIDTH_RANGE[0] <= v <= WIDTH_RANGE[1]:
-                raise ParameterError(
-                    f"width = {v:g} m on line {lineno} of {path} is out of range: allowed "
-                    f"[{WIDTH_RANGE[0]:g}, {WIDTH_RANGE[1]:g}] m")
-            cols[name].append(v)
+            cols[name].append(check_value(name, value.strip(), f" on line {lineno} of {path}"))
     if not cols["kappa"]:
         raise ParameterError(f"points file {path!r} has a header but no points")
     return Design(**cols, kind="file", seed=None, bounds=b)
