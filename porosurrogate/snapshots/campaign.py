@@ -36,6 +36,7 @@ from .design import Design, chains as make_chains
 THREAD_VARS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMBA_NUM_THREADS",
                "VECLIB_MAXIMUM_THREADS", "NUMEXPR_NUM_THREADS")
 EXECUTORS = ("serial", "pool", "dask")
+EXTERNAL_SEED = -2  # ``seeded_from`` of a sample started from another dataset's state
 
 
 class CampaignError(RuntimeError):
@@ -195,9 +196,12 @@ def solve_record(model, point: dict, initial, timeout: float | None = None,
 
 def run_chain(model, run_dir: str, chain: list[int], points: list[dict], fields: bool,
               limit_threads: bool = True, cold_retry: bool = True,
-              timeout: float | None = None) -> list[tuple[int, str]]:
+              timeout: float | None = None, seed: Seed | None = None) -> list[tuple[int, str]]:
     """Solve one chain in order, writing each sample's record; returns [(index, status)].
 
+    ``seed``: the converged state that starts the chain's first sample (default: a cold
+    start), e.g. the nearest sample of another dataset (adaptive sampling); give it
+    ``index = EXTERNAL_SEED`` (-2), which is what ``seeded_from`` then records.
     Samples already recorded in ``run_dir`` are not solved again; an ok record's
     stored state seeds the next sample exactly as in the run that wrote it.
     ``cold_retry``: a seeded solve that fails is retried from a cold start
@@ -217,7 +221,6 @@ def run_chain(model, run_dir: str, chain: list[int], points: list[dict], fields:
         raise CampaignError(f"this worker's FOM source differs from the one the campaign in {run_dir!r} started "
                             f"with (the code changed, or another version on the worker)")
     out = []
-    seed = None
     for index, point in zip(chain, points):
         path = store.sample_path(run_dir, index)
         if os.path.exists(path):
@@ -326,9 +329,12 @@ def _client(workers: int, scheduler: str | None):
 def run_campaign(design: Design, model, run_dir: str, *, executor: str = "pool", workers: int = 1,
                  scheduler: str | None = None, fields: bool = True, resume: bool = False,
                  chain_length: int = 6, progress: bool = True, retry_failed: bool = False,
-                 cold_retry: bool = True, sample_timeout: float | None = None) -> CampaignReport:
+                 cold_retry: bool = True, sample_timeout: float | None = None,
+                 seeds: dict | None = None) -> CampaignReport:
     """Run (or resume) a campaign into ``run_dir``; see the module docstring.
 
+    ``seeds``: {index of a chain's first sample: Seed} starting those chains from given
+    states (``run_chain``'s ``seed``) instead of a cold start.
     ``workers`` is the number of worker processes (pool or local dask cluster);
     ``scheduler`` a dask scheduler address (``executor="dask"`` implied).
     ``retry_failed`` (with ``resume``) solves the samples recorded as failed again;
@@ -351,7 +357,8 @@ def run_campaign(design: Design, model, run_dir: str, *, executor: str = "pool",
     n = len(design)
     done_before = set(store.finished_samples(run_dir))
     todo = [ch for ch in info["chains"] if not set(ch) <= done_before]
-    payload = [(ch, [design.point(i) for i in ch]) for ch in todo]
+    seeds = seeds or {}
+    payload = [(ch, [design.point(i) for i in ch], seeds.get(ch[0])) for ch in todo]
     bar = tqdm(total=n, initial=len(done_before), desc="snapshots", unit="sample", disable=not progress,
                file=sys.stderr, dynamic_ncols=True)
 
@@ -363,9 +370,9 @@ def run_campaign(design: Design, model, run_dir: str, *, executor: str = "pool",
     try:
         if executor == "serial" or not payload:
             with _threadpool_limit():
-                for ch, pts in payload:
+                for ch, pts, seed in payload:
                     run_chain(model, run_dir, ch, pts, fields, limit_threads=False, cold_retry=cold_retry,
-                              timeout=sample_timeout)
+                              timeout=sample_timeout, seed=seed)
                     refresh()
         elif executor == "pool":
             import multiprocessing
@@ -377,8 +384,8 @@ def run_campaign(design: Design, model, run_dir: str, *, executor: str = "pool",
                 pool = ProcessPoolExecutor(max_workers=min(workers, len(payload)),
                                            mp_context=multiprocessing.get_context("spawn"))
             try:
-                futures = [pool.submit(run_chain, model, run_dir, ch, pts, fields, True, cold_retry, sample_timeout)
-                           for ch, pts in payload]
+                futures = [pool.submit(run_chain, model, run_dir, ch, pts, fields, True, cold_retry, sample_timeout,
+                                       seed) for ch, pts, seed in payload]
                 _wait(futures, refresh)
             except CampaignError:
                 pool.shutdown(wait=False, cancel_futures=True)
@@ -397,8 +404,8 @@ def run_campaign(design: Design, model, run_dir: str, *, executor: str = "pool",
                 client, cluster = _client(workers, scheduler)
             try:
                 futures = [client.submit(run_chain, model, run_dir, ch, pts, fields, True, cold_retry, sample_timeout,
-                                         pure=False)
-                           for ch, pts in payload]
+                                         seed, pure=False)
+                           for ch, pts, seed in payload]
                 _wait(futures, refresh)
             finally:
                 client.close()
