@@ -17,8 +17,9 @@ def add_arguments(p):
     from ..snapshots.design import KINDS
     from ..snapshots.models import MODELS
 
-    p.add_argument("--design", choices=KINDS, required=True,
-                   help="sobol / lhs (scipy.stats.qmc, seedable), grid (full tensor grid), file (--points CSV)")
+    p.add_argument("--design", choices=KINDS,
+                   help="sobol / lhs (scipy.stats.qmc, seedable), grid (full tensor grid), file (--points CSV); "
+                        "required unless --adaptive")
     p.add_argument("--n", metavar="N",
                    help="number of samples (sobol, lhs); points per axis for grid (N or NKxNWxNS)")
     p.add_argument("--points", metavar="CSV", help="CSV with header kappa,width,speed (SI) for --design file")
@@ -27,9 +28,22 @@ def add_arguments(p):
                    help="override a design range in SI units, e.g. kappa=1e-16:1e-13, width=2e-3:7e-3, "
                         "speed=0.1:10 (defaults: kappa 1e-17:1e-12 m^2, width 1.5e-3:8e-3 m, speed 0.1:10 rad/s)")
     p.add_argument("--interference", type=float, default=0.1e-3, help="wall interference [m] (default 1e-4)")
-    p.add_argument("--model", choices=list(MODELS), default="bearing",
+    p.add_argument("--model", default="bearing", metavar="{" + ",".join(MODELS) + "} | MODEL.nc",
                    help="full-order model: the rotating bearing (default) or the cheap confined-compression "
-                        "load-relaxation model (kappa, width -> specimen height, speed -> observation time)")
+                        "load-relaxation model (kappa, width -> specimen height, speed -> observation time); "
+                        "with --adaptive: the surrogate file (train-gp) whose data to extend")
+    p.add_argument("--adaptive", action="store_true",
+                   help="adaptive sampling: --n bearing solves where --model's --qoi is least certain, in "
+                        "batches of --batch (docs/surrogate.md); writes only the new samples")
+    p.add_argument("--qoi", default="fluid_load_fraction_bs",
+                   help="with --adaptive: the QoI whose uncertainty chooses the points (default "
+                        "fluid_load_fraction_bs)")
+    p.add_argument("--batch", type=int, default=8,
+                   help="with --adaptive: points proposed and solved at once, then the model is refitted "
+                        "(default 8)")
+    p.add_argument("--seed-from", nargs="+", default=[], metavar="TRAIN.nc",
+                   help="with --adaptive: datasets with fields (the model's training data) whose nearest "
+                        "converged state starts each new solve (default: cold start-ups)")
     p.add_argument("--mesh", choices=MESH_LEVELS, default="coarse", help="mesh level (default coarse)")
     p.add_argument("--fields", action=argparse.BooleanOptionalAction, default=True,
                    help="store the displacement and pressure fields with the reference mesh (default yes)")
@@ -76,12 +90,69 @@ def _design(args):
     return dz.make_design(args.design, n, bounds, args.seed)
 
 
+def _check_options(args) -> None:
+    from ..snapshots.models import MODELS
+
+    for flag in ("workers", "dask_workers", "chain_length", "batch"):
+        v = getattr(args, flag)
+        if v is not None and v < 1:
+            raise ParameterError(f"--{flag.replace('_', '-')} {v} is out of range: allowed integers >= 1")
+    if args.adaptive:
+        if args.design is not None:
+            raise ParameterError("--design is not used with --adaptive (the model chooses the points)")
+        for flag in ("points", "dask_workers", "scheduler", "param"):
+            if getattr(args, flag):
+                raise ParameterError(f"--{flag.replace('_', '-')} is not used with --adaptive")
+        if not args.model.endswith(".nc"):
+            raise ParameterError(f"--model {args.model!r}: with --adaptive give the surrogate file (MODEL.nc)")
+    else:
+        if args.design is None:
+            raise ParameterError("--design is required (or --adaptive)")
+        if args.model not in MODELS:
+            raise ParameterError(f"--model {args.model!r} is unknown: allowed {', '.join(MODELS)} "
+                                 f"(a model file only with --adaptive)")
+        if args.seed_from:
+            raise ParameterError("--seed-from is only used with --adaptive")
+
+
+def _run_adaptive(args, run_dir: str) -> int:
+    from ..snapshots.adaptive import run_adaptive
+    from ..snapshots.models import make_model
+    from ..snapshots.store import open_dataset, summary
+    from ..validate import load_model
+
+    try:
+        n = int(args.n)
+    except (TypeError, ValueError):
+        raise ParameterError(f"--adaptive needs --n N, an integer (got {args.n!r})") from None
+    surrogate = load_model(args.model, kinds=("gp", "gp-mf"))
+    model = make_model("bearing", mesh=args.mesh, solver=args.solver)
+    seeds = [open_dataset(p) for p in args.seed_from]
+    ds, _, log = run_adaptive(surrogate, model, n, args.out, qoi=args.qoi, batch=args.batch, seed_datasets=seeds,
+                              run_dir=run_dir, resume=args.resume, workers=args.workers,
+                              sample_timeout=args.sample_timeout, fields=args.fields, progress=not args.quiet,
+                              interference=float(args.interference))
+    info = summary(ds, args.out)
+    if args.json:
+        write_json(args.json, {"adaptive": {"model": args.model, "qoi": args.qoi, "batch": args.batch,
+                                            "batches": log}, "dataset": info})
+    report(args, f"{args.out}: {info['ok']} of {info['samples']} adaptive samples ok, {info['failed']} failed; "
+                 f"run folder {run_dir}")
+    for f in info["failures"]:
+        report(args, f"  sample {f['sample']}: {f['message']}")
+    return 0
+
+
 def run(args) -> int:
     from ..snapshots import campaign, store
     from ..snapshots.models import make_model
 
     if not args.out.endswith(".nc"):
         raise ParameterError(f"--out {args.out!r} must end in .nc (netCDF4)")
+    _check_options(args)
+    run_dir = args.run_dir or (os.path.splitext(args.out)[0] + ".run")
+    if args.adaptive:
+        return _run_adaptive(args, run_dir)
     design = _design(args)
     design.interference = float(args.interference)
     if not design.interference > 0:
@@ -90,17 +161,12 @@ def run(args) -> int:
     if "kappa" in material:
         raise ParameterError("--param kappa is not allowed here: kappa is a design parameter (use --bounds)")
     model = make_model(args.model, mesh=args.mesh, solver=args.solver, material=material)
-    for flag in ("workers", "dask_workers", "chain_length"):
-        v = getattr(args, flag)
-        if v is not None and v < 1:
-            raise ParameterError(f"--{flag.replace('_', '-')} {v} is out of range: allowed integers >= 1")
     if args.scheduler:
         opts = dict(executor="dask", scheduler=args.scheduler)
     elif args.dask_workers:
         opts = dict(executor="dask", workers=args.dask_workers)
     else:
         opts = dict(executor="pool" if args.workers > 1 else "serial", workers=args.workers)
-    run_dir = args.run_dir or (os.path.splitext(args.out)[0] + ".run")
     try:
         rep = campaign.run_campaign(design, model, run_dir, fields=args.fields, resume=args.resume,
                                     chain_length=args.chain_length, progress=not args.quiet,

@@ -106,6 +106,14 @@ class BearingModel:
     def qoi_metadata(self) -> dict:
         return dict(BEARING_QOIS)
 
+    def state(self, u: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """The full model's state vector of stored fields (the inverse of the solution's
+        ``fields()``): [u / L raveled, p / G], L = 1 mm, G the solid's shear modulus."""
+        from ..fom.bearing import LENGTH
+
+        G = preset("bearing", **self.material).shear_modulus
+        return np.concatenate([np.asarray(u, float).ravel() / LENGTH, np.asarray(p, float) / G])
+
     def reference_mesh(self) -> dict:
         from ..fom import bearing
 

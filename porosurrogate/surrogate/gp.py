@@ -25,7 +25,7 @@ import numpy as np
 
 from ..params import ParameterError
 from . import transforms as tf
-from .posterior import Posterior
+from .posterior import JITTER, Posterior
 
 # QoI -> preferred latent transform (falls back to identity where the training values forbid it)
 REGRESSED = {
@@ -41,11 +41,11 @@ PARAMETER_UNITS = {"kappa": "m2", "width": "m", "speed": "rad/s"}
 
 def fit_gp(X: np.ndarray, z: np.ndarray, restarts: int, seed: int):
     """A fitted ``GaussianProcessRegressor`` of latent outputs z on features X (``make_kernel``,
-    normalize_y, jitter 1e-10, ``restarts`` restarts from random states of ``seed``)."""
+    normalize_y, jitter ``JITTER``, ``restarts`` restarts from random states of ``seed``)."""
     from sklearn.gaussian_process import GaussianProcessRegressor
     from threadpoolctl import threadpool_limits
 
-    gpr = GaussianProcessRegressor(make_kernel(), alpha=1e-10, normalize_y=True,
+    gpr = GaussianProcessRegressor(make_kernel(), alpha=JITTER, normalize_y=True,
                                    n_restarts_optimizer=int(restarts), random_state=seed)
     # one BLAS thread: the matrices are ~100 x 100, and threads only contend (7x slower on a busy core)
     with warnings.catch_warnings(), threadpool_limits(1):
@@ -76,7 +76,7 @@ def merge(datasets: list):
             raise ParameterError(f"training datasets differ in {key} ({', '.join(sorted(values))}): one model "
                                  "learns one mesh level of one FOM revision (use --high-fidelity for a second level)")
     keep = ["status", *(q for q in REGRESSED if all(q in d.variables for d in datasets))]
-    parts = [d[keep].reset_coords(list(PARAMETERS)).drop_vars("sample", errors="ignore") for d in datasets]
+    parts = [d.reset_coords()[keep + list(PARAMETERS)].drop_vars("sample", errors="ignore") for d in datasets]
     merged = xr.concat(parts, dim="sample").set_coords(list(PARAMETERS))
     merged.attrs = dict(first)
     for p in PARAMETERS:

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 SQRT5 = np.sqrt(5.0)
+JITTER = 1e-10  # ε: scikit-learn's ``alpha``, added to the diagonal of the standardised K(X, X)
 
 
 def matern52(A: np.ndarray, B: np.ndarray, length_scale: np.ndarray) -> np.ndarray:

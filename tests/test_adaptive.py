@@ -1,0 +1,153 @@
+"""Adaptive sampling: the batch proposal (exact conditioning, spread, failures avoided), the
+surrogate's own training data as a dataset, and one real adaptive bearing solve from the CLI."""
+
+from __future__ import annotations
+
+import json
+import os
+
+import numpy as np
+import pytest
+
+from porosurrogate.cli import main
+from porosurrogate.snapshots.adaptive import SeedPool, training_dataset
+from porosurrogate.surrogate import Surrogate
+from porosurrogate.surrogate import transforms as tf
+from porosurrogate.surrogate.acquisition import candidates, propose, score
+from tests.test_surrogate import BOUNDS, synthetic_dataset
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SHIPPED = os.path.join(ROOT, "porosurrogate", "data", "bearing_gp.nc")
+TRAIN = os.path.join(ROOT, "datasets", "bearing_train.nc")
+
+
+@pytest.fixture(scope="module")
+def small():
+    return Surrogate(restarts=0, seed=0, features="log").fit(synthetic_dataset(n=24, failed=(5,)))
+
+
+@pytest.fixture(scope="module")
+def clean():
+    return Surrogate(restarts=0, seed=0, features="log").fit(synthetic_dataset(n=24))
+
+
+def _where(c, out, i):
+    return int(np.flatnonzero((c["kappa"] == out["kappa"][i]) & (c["width"] == out["width"][i])
+                              & (c["speed"] == out["speed"][i]))[0])
+
+
+def test_picks_are_the_widest_intervals_given_the_earlier_picks(clean):
+    """First pick: the widest 95 % interval of the candidates; second pick: the widest after
+    adding the first pick to the GP's data (same hyperparameters, mean kept)."""
+    from porosurrogate.surrogate.posterior import JITTER, matern52
+
+    q = "peak_pressure"
+    out = propose(clean, q, 2, n_candidates=256)
+    c = candidates(clean.bounds_, 256)
+    m, s = clean.latent(c["kappa"], c["width"], c["speed"], [q])[q]
+    widths = score(clean.transforms_[q], m, s)
+    j0 = _where(c, out, 0)
+    assert j0 == int(np.argmax(widths)) and out["score"][0] == pytest.approx(widths.max(), rel=1e-10)
+    post = clean.posteriors_[q]
+    X = tf.features(c["kappa"], c["width"], c["speed"], clean.bounds_, clean.features_[q])
+    X2 = np.vstack([post.X, X[j0]])
+    K2 = post.constant * matern52(X2, X2, post.length_scale) + (post.noise + JITTER) * np.eye(len(X2))
+    k2 = post.constant * matern52(X, X2, post.length_scale)
+    var2 = post.constant + post.noise - np.einsum("ij,ji->i", k2, np.linalg.solve(K2, k2.T))
+    widths2 = score(clean.transforms_[q], m, post.z_std * np.sqrt(np.maximum(var2, 0)))
+    widths2[j0] = -np.inf
+    assert _where(c, out, 1) == int(np.argmax(widths2))
+    assert out["score"][1] == pytest.approx(widths2.max(), rel=1e-4)  # c at its bound: cancellation
+
+
+def test_batch_is_spread_and_scores_fall(clean):
+    out = propose(clean, "peak_pressure", 6, n_candidates=512)
+    assert np.all(np.diff(out["score"]) <= 1e-12)  # conditioning only lowers the variance
+    u = tf.features(out["kappa"], out["width"], out["speed"], clean.bounds_, "log")
+    d = np.sqrt(((u[:, None] - u[None]) ** 2).sum(-1))
+    assert d[np.triu_indices(6, 1)].min() > 0.1  # no two picks on top of each other
+
+
+def test_points_next_to_failures_are_not_proposed():
+    ds = synthetic_dataset(n=24)
+    fails = synthetic_dataset(n=24, failed=tuple(range(24)))  # same points, all failed
+    # a dataset whose failed samples cover a corner: extra failed rows there
+    import xarray as xr
+
+    corner = fails.isel(sample=slice(0, 4)).copy()
+    corner["kappa"] = ("sample", np.full(4, 1e-12))
+    corner["width"] = ("sample", np.full(4, 8e-3))
+    corner["speed"] = ("sample", np.array([0.1, 0.2, 0.15, 0.12]))
+    merged = xr.concat([ds, corner], dim="sample")
+    merged.attrs = ds.attrs
+    m_ok = Surrogate(restarts=0, features="log").fit(ds)
+    m_fail = Surrogate(restarts=0, features="log").fit(merged)
+    u = lambda o: tf.features(o["kappa"], o["width"], o["speed"], BOUNDS, "log")  # noqa: E731
+    far = lambda o: np.sqrt(((u(o) - [1.0, 1.0, 0.0]) ** 2).sum(-1))  # noqa: E731
+    a, b = propose(m_ok, "total_load", 8, 512), propose(m_fail, "total_load", 8, 512)
+    assert far(b).min() > 0.05
+    assert far(b).min() >= far(a).min()
+
+
+def test_training_dataset_refits_to_the_same_model(small):
+    again = Surrogate(restarts=0, seed=0, features="log").fit(training_dataset(small))
+    k, w, s = np.array([3e-15, 1e-14]), np.array([2e-3, 6e-3]), np.array([0.3, 4.0])
+    a, b = small.predict(k, w, s), again.predict(k, w, s)
+    for q in a:
+        np.testing.assert_allclose(b[q]["mean"], a[q]["mean"], rtol=1e-10)
+    assert again.failed_inputs_["kappa"].size == 1
+
+
+def test_seed_pool_returns_the_nearest_state():
+    pool = SeedPool(BOUNDS, 1e-4)
+    assert pool.nearest({"kappa": 1e-15, "width": 3e-3, "speed": 1.0}) is None
+    pool.add(1e-15, 3e-3, 1.0, np.array([1.0]))
+    pool.add(1e-13, 7e-3, 5.0, np.array([2.0]))
+    s = pool.nearest({"kappa": 2e-13, "width": 6.5e-3, "speed": 4.0})
+    assert s.x[0] == 2.0 and s.index == -2 and s.kappa == 1e-13
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["--design", "sobol", "--n", "2"], "--design is not used with --adaptive"),
+    (["--n", "2", "--model", "bearing"], "give the surrogate file"),
+    (["--n", "2", "--batch", "0"], "--batch 0 is out of range"),
+    (["--n", "2", "--mesh", "default"], "differs from the model's training mesh level"),
+    (["--n", "2", "--qoi", "nonsense"], "unknown QoI"),
+    (["--n", "x"], "needs --n N, an integer"),
+])
+def test_adaptive_cli_errors(argv, needle, tmp_path, capsys):
+    base = ["generate", "--adaptive", "--model", SHIPPED, "--out", str(tmp_path / "m.nc"), "--quiet"]
+    if "--model" in argv:
+        base = ["generate", "--adaptive", "--out", str(tmp_path / "m.nc"), "--quiet"]
+    assert main(base + argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and needle in err[0], err
+    assert not (tmp_path / "m.nc").exists()
+
+
+def test_design_is_required_without_adaptive(tmp_path, capsys):
+    assert main(["generate", "--out", str(tmp_path / "m.nc"), "--quiet"]) == 2
+    assert "--design is required" in capsys.readouterr().err
+
+
+def test_adaptive_cli_solves_one_point_from_the_nearest_training_state(tmp_path):
+    """One real coarse bearing solve at the shipped model's most uncertain point, started from
+    the nearest training sample's state; the new dataset extends the training set."""
+    from porosurrogate.snapshots.store import open_dataset
+    from porosurrogate.surrogate.gp import merge
+
+    out = tmp_path / "more.nc"
+    rc = main(["generate", "--adaptive", "--model", SHIPPED, "--n", "1", "--batch", "1", "--mesh", "coarse",
+               "--no-fields", "--seed-from", TRAIN, "--sample-timeout", "300", "--out", str(out),
+               "--json", str(tmp_path / "a.json"), "--quiet"])
+    assert rc == 0
+    ds = open_dataset(str(out))
+    log = json.load(open(tmp_path / "a.json"))["adaptive"]["batches"]
+    pt = log[0]["points"][0]
+    assert ds.attrs["design_kind"] == "adaptive" and int(ds.sizes["sample"]) == 1
+    assert float(ds["kappa"][0]) == pytest.approx(pt["kappa"], rel=1e-12)
+    assert int(ds["status"][0]) == 0 and int(ds["seeded_from"][0]) == -2
+    expected = propose(Surrogate.load(SHIPPED), "fluid_load_fraction_bs", 1, seed=0)
+    assert [pt[p] for p in ("kappa", "width", "speed")] == [float(expected[p][0]) for p in ("kappa", "width", "speed")]
+    both = merge([open_dataset(TRAIN), ds])
+    assert int(both.sizes["sample"]) == int(open_dataset(TRAIN).sizes["sample"]) + 1
