@@ -7,7 +7,7 @@ kind-specific figures through ``validation_extras(dataset, indices, rel_errors, 
 :func:`validate` predicts at the converged samples (``status == 0``) of a campaign dataset
 and returns one JSON shape (DESIGN.md §8)::
 
-    {"model", "n_test", "dataset", "mesh_level",
+    {"model", "n_test", "dataset", "mesh_level", "model_mesh_level",
      "qoi": {NAME: {"median_rel_error", "max_rel_error", "median_abs_error", "max_abs_error",
                     "n_answered", "units", ["coverage95"],
                     ["median_total_load_error", "max_total_load_error"]}},
@@ -58,6 +58,15 @@ def load_model(path: str, kinds=("gp", "gp-mf", "rom")):
     from .rom import load_rom
 
     return load_rom(path)
+
+
+def model_mesh_level(model) -> str:
+    """The mesh level a model's answers are calibrated to (a surrogate's training level, the
+    high level of a multi-fidelity one, a reduced model's training level)."""
+    level = getattr(model, "mesh_level_", None)
+    if level is None:
+        level = getattr(model, "meta", {}).get("mesh_level", "unknown")
+    return str(level)
 
 
 def converged(dataset) -> np.ndarray:
@@ -133,7 +142,8 @@ def validate(model, dataset, dataset_path: str = "", fom: bool = False) -> tuple
     names = [q for q in pred if q in dataset.variables]
     summary, rel = qoi_errors(pred, dataset, idx, names)
     out = {"model": model.kind, "n_test": int(idx.size), "dataset": dataset_path,
-           "mesh_level": str(dataset.attrs.get("mesh_level", "unknown")), "qoi": summary, "query_time": query_time}
+           "mesh_level": str(dataset.attrs.get("mesh_level", "unknown")), "model_mesh_level": model_mesh_level(model),
+           "qoi": summary, "query_time": query_time}
     extras = getattr(model, "validation_extras", None)
     if extras is not None:
         out.update(extras(dataset, idx, rel, fom=fom))

@@ -60,6 +60,16 @@ def test_picks_are_the_widest_intervals_given_the_earlier_picks(clean):
     assert out["score"][1] == pytest.approx(widths2.max(), rel=1e-4)  # c at its bound: cancellation
 
 
+def test_several_qois_count_alike(clean):
+    c = candidates(clean.bounds_, 256)
+    qs = ["peak_pressure", "fluid_load_fraction_ls"]
+    lat = clean.latent(c["kappa"], c["width"], c["speed"], qs)
+    w = [score(clean.transforms_[q], *lat[q]) for q in qs]
+    total = w[0] / w[0].max() + w[1] / w[1].max()
+    out = propose(clean, qs, 1, n_candidates=256)
+    assert _where(c, out, 0) == int(np.argmax(total)) and out["score"][0] == pytest.approx(total.max())
+
+
 def test_batch_is_spread_and_scores_fall(clean):
     out = propose(clean, "peak_pressure", 6, n_candidates=512)
     assert np.all(np.diff(out["score"]) <= 1e-12)  # conditioning only lowers the variance
@@ -112,7 +122,7 @@ def test_seed_pool_returns_the_nearest_state():
     (["--n", "2", "--model", "bearing"], "give the surrogate file"),
     (["--n", "2", "--batch", "0"], "--batch 0 is out of range"),
     (["--n", "2", "--mesh", "default"], "differs from the model's training mesh level"),
-    (["--n", "2", "--qoi", "nonsense"], "unknown QoI"),
+    (["--n", "2", "--qoi", "total_load", "nonsense"], "unknown QoI"),
     (["--n", "x"], "needs --n N, an integer"),
 ])
 def test_adaptive_cli_errors(argv, needle, tmp_path, capsys):

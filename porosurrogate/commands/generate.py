@@ -35,9 +35,9 @@ def add_arguments(p):
     p.add_argument("--adaptive", action="store_true",
                    help="adaptive sampling: --n bearing solves where --model's --qoi is least certain, in "
                         "batches of --batch (docs/surrogate.md); writes only the new samples")
-    p.add_argument("--qoi", default="fluid_load_fraction_bs",
-                   help="with --adaptive: the QoI whose uncertainty chooses the points (default "
-                        "fluid_load_fraction_bs)")
+    p.add_argument("--qoi", nargs="+", default=["fluid_load_fraction_bs"], metavar="NAME",
+                   help="with --adaptive: the QoI(s) whose uncertainty chooses the points (default "
+                        "fluid_load_fraction_bs; several: each QoI's interval width normalised and summed)")
     p.add_argument("--batch", type=int, default=8,
                    help="with --adaptive: points proposed and solved at once, then the model is refitted "
                         "(default 8)")

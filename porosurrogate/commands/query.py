@@ -50,8 +50,9 @@ def check_point(kappa, width, speed):
 
 
 def _table(model, path, points, answer) -> str:
+    low = (f" and {model.low_.n_train} of the {model.low_mesh_level_} mesh" if model.kind == "gp-mf" else "")
     lines = [f"{path}: {model.kind} surrogate, answers calibrated to the {model.mesh_level_} mesh "
-             f"({model.n_train} training samples at that level)"]
+             f"({model.n_train} training samples at that level{low})"]
     for pt in points:
         lines.append(f"kappa = {pt['kappa']:.4g} m^2, width = {pt['width']:.4g} m, speed = {pt['speed']:.4g} rad/s"
                      + ("   [EXTRAPOLATION]" if pt["extrapolation"] else ""))
@@ -101,8 +102,12 @@ def run(args) -> int:
             "qoi": {q: {b: _finite_or_none(pred[q][b][i]) for b in ("mean", "median", "lower95", "upper95")}
                     | {"units": model.units_[q]} for q in qois},
         })
-    out = {"model": {"path": str(path), "kind": model.kind, "mesh_level": model.mesh_level_,
-                     "n_train": model.n_train, "fom_source_sha256": model.fom_source_sha256_},
+    info = {"path": str(path), "kind": model.kind, "mesh_level": model.mesh_level_,
+            "calibrated_to": f"{model.mesh_level_} mesh", "n_train": model.n_train,
+            "fom_source_sha256": model.fom_source_sha256_}
+    if model.kind == "gp-mf":
+        info.update(low_mesh_level=model.low_mesh_level_, n_train_low=model.low_.n_train)
+    out = {"model": info,
            "points": points}
     if args.json:
         write_json(args.json, out)

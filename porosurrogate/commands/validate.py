@@ -5,6 +5,8 @@ which kind it is."""
 
 from __future__ import annotations
 
+import sys
+
 from .common import report, write_json
 from .query import add_model_option
 
@@ -51,6 +53,10 @@ def run(args) -> int:
     ds = open_dataset(args.dataset)
     rep, pred = validate(model, ds, dataset_path=args.dataset, fom=args.fom)
     rep = {"model": rep.pop("model"), "model_file": str(path), **rep}
+    if rep["model_mesh_level"] != rep["mesh_level"]:
+        print(f"porosurrogate validate: warning: the model answers for the {rep['model_mesh_level']} mesh, the "
+              f"test set is of the {rep['mesh_level']} mesh: the errors include the difference of the two "
+              f"discretisations", file=sys.stderr)
     if args.plot:
         from ..plots import plot_parity
 

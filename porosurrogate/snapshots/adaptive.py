@@ -101,14 +101,14 @@ def concat_datasets(parts: list, attrs: dict):
     return out
 
 
-def run_adaptive(surrogate, model, n: int, out: str, *, qoi: str = "fluid_load_fraction_bs", batch: int = 8,
+def run_adaptive(surrogate, model, n: int, out: str, *, qoi="fluid_load_fraction_bs", batch: int = 8,
                  seed_datasets=(), run_dir: str | None = None, resume: bool = False, workers: int = 1,
                  sample_timeout: float | None = None, fields: bool = True, progress: bool = True,
                  n_candidates: int = 2048, interference: float = 0.1e-3):
     """Run ``n`` adaptive full-order solves (module docstring); returns (dataset, refitted surrogate, log).
 
     ``surrogate``: a fitted single-fidelity ``Surrogate`` of ``model``'s mesh level and FOM
-    source; ``seed_datasets``: campaign datasets with fields whose states start the solves;
+    source; ``qoi``: a QoI name or a list (``acquisition.propose``); ``seed_datasets``: campaign datasets with fields whose states start the solves;
     ``log``: per batch the proposed points, their scores and the outcome."""
     from ..surrogate import Surrogate
     from ..surrogate.acquisition import propose
@@ -130,6 +130,7 @@ def run_adaptive(surrogate, model, n: int, out: str, *, qoi: str = "fluid_load_f
         raise ParameterError("the model was trained on samples of another revision of the full-order model "
                              "(fom_source_sha256 differs from this code's): its data cannot be extended")
     run_dir = run_dir or (os.path.splitext(out)[0] + ".run")
+    label = qoi if isinstance(qoi, str) else ", ".join(qoi)
     base = training_dataset(surrogate)
     pool = SeedPool(surrogate.bounds_, interference)
     for ds in seed_datasets:
@@ -154,7 +155,7 @@ def run_adaptive(surrogate, model, n: int, out: str, *, qoi: str = "fluid_load_f
         bdir = os.path.join(run_dir, f"batch-{b:02d}")
         again = resume and os.path.exists(os.path.join(bdir, store.CAMPAIGN_FILE))
         if progress:
-            print(f"adaptive batch {b + 1}: {size} points of largest {qoi} uncertainty", file=sys.stderr)
+            print(f"adaptive batch {b + 1}: {size} points of largest {label} uncertainty", file=sys.stderr)
         campaign.run_campaign(design, model, bdir, executor="pool" if workers > 1 else "serial", workers=workers,
                               fields=fields, resume=again, chain_length=1, progress=progress,
                               sample_timeout=sample_timeout, seeds=seeds)
@@ -169,7 +170,7 @@ def run_adaptive(surrogate, model, n: int, out: str, *, qoi: str = "fluid_load_f
         log.append({"batch": b, "points": [{**design.point(i), "score": float(pts["score"][i]),
                                             "status": int(status[i])} for i in range(size)]})
         current = Surrogate(**settings).fit(merge([base] + parts))
-    attrs = {"design_kind": "adaptive", "design_seed": "none", "adaptive_qoi": qoi,
+    attrs = {"design_kind": "adaptive", "design_seed": "none", "adaptive_qoi": label,
              "adaptive_batch": np.int32(batch)}
     for p in PARAMETERS:
         attrs[f"bounds_{p}"] = np.array(surrogate.bounds_[p], float)

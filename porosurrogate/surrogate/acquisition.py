@@ -45,50 +45,61 @@ def score(kind: str, m: np.ndarray, s: np.ndarray) -> np.ndarray:
     return width / np.abs(tf.inverse(kind, m)) if kind == "log" else width
 
 
-def propose(surrogate, qoi: str, batch: int, n_candidates: int = 2048, seed: int = 0) -> dict:
-    """A batch of ``batch`` design points for QoI ``qoi`` (module docstring).
+class _Uncertainty:
+    """The score of one QoI over the candidates, conditioned on fictitious observations."""
 
-    Returns {"kappa", "width", "speed": (batch,) SI arrays, "score": (batch,) the score of
-    each point when it was picked}.  Derived QoIs (fluid/solid ratios) use the fluid load
-    fraction they are computed from."""
+    def __init__(self, surrogate, qoi: str, cand: dict):
+        post, self.kind, feat = surrogate.posteriors_[qoi], surrogate.transforms_[qoi], surrogate.features_[qoi]
+        self.post = post
+        self.X = tf.features(cand["kappa"], cand["width"], cand["speed"], surrogate.bounds_, feat)
+        self.mean, _ = post.predict(self.X)
+        # covariance of the standardised latent observations given the training data:
+        # C(a, b) = c k(a, b) + (σ²_n + ε) δ(a, b) − vₐ·v_b with v = L⁻¹ k(X_train, ·); a fictitious
+        # observation has the training data's noise σ²_n + ε (ε the fit's jitter)
+        self.V = self._v(self.X)
+        self.var0 = post.constant + post.noise - np.einsum("ij,ij->i", self.V, self.V)
+        failed = surrogate.failed_inputs_
+        self.fixed_X = tf.features(failed["kappa"], failed["width"], failed["speed"], surrogate.bounds_, feat)
+        self.fixed_V = self._v(self.fixed_X)
+
+    def _v(self, X: np.ndarray) -> np.ndarray:
+        p = self.post
+        return (p.constant * matern52(X, p.X, p.length_scale)) @ p._Linv.T
+
+    def score(self, picks: list) -> np.ndarray:
+        """Scores of the candidates after observations at the failed samples and at ``picks``."""
+        p = self.post
+        S, VS = np.vstack([self.fixed_X, self.X[picks]]), np.vstack([self.fixed_V, self.V[picks]])
+        var = self.var0
+        if len(S):
+            C_SS = p.constant * matern52(S, S, p.length_scale) + (p.noise + JITTER) * np.eye(len(S)) - VS @ VS.T
+            C_aS = p.constant * matern52(self.X, S, p.length_scale) - self.V @ VS.T
+            W = np.linalg.solve(np.linalg.cholesky(C_SS), C_aS.T)
+            var = var - np.einsum("ij,ij->j", W, W)
+        return score(self.kind, self.mean, p.z_std * np.sqrt(np.maximum(var, 0.0)))
+
+
+def propose(surrogate, qoi, batch: int, n_candidates: int = 2048, seed: int = 0) -> dict:
+    """A batch of ``batch`` design points for ``qoi`` (a QoI name or a list of them; module docstring).
+
+    Several QoIs: the score is the sum of each QoI's score divided by its largest value over
+    the candidates before the batch (each QoI counts alike).  Derived QoIs (fluid/solid
+    ratios) use the fluid load fraction they are computed from.  Returns {"kappa", "width",
+    "speed": (batch,) SI arrays, "score": (batch,) the score of each point when it was picked}."""
     from .gp import DERIVED
 
     if int(batch) != batch or batch < 1:
         raise ParameterError(f"batch = {batch} is out of range: allowed integers >= 1")
-    base = DERIVED.get(qoi, qoi)
-    if base not in surrogate.posteriors_:
-        raise ParameterError(f"unknown QoI {qoi!r}: expected one of {', '.join(surrogate.qoi_names)}")
-    post, kind, feat = surrogate.posteriors_[base], surrogate.transforms_[base], surrogate.features_[base]
+    names = [qoi] if isinstance(qoi, str) else list(qoi)
+    for q in names:
+        if DERIVED.get(q, q) not in surrogate.posteriors_:
+            raise ParameterError(f"unknown QoI {q!r}: expected one of {', '.join(surrogate.qoi_names)}")
     cand = candidates(surrogate.bounds_, n_candidates, seed)
-    X = tf.features(cand["kappa"], cand["width"], cand["speed"], surrogate.bounds_, feat)
-    mean, _ = post.predict(X)
-    # covariance of the standardised latent observations given the training data:
-    # C(a, b) = c k(a, b) + (σ²_n + ε) δ(a, b) − vₐ·v_b with v = L⁻¹ k(X_train, ·); a fictitious
-    # observation has the training data's noise σ²_n + ε (ε the fit's jitter)
-    V = (post.constant * matern52(X, post.X, post.length_scale)) @ post._Linv.T
-    var0 = post.constant + post.noise - np.einsum("ij,ij->i", V, V)
-    fixed_X, fixed_V = np.empty((0, X.shape[1])), np.empty((0, V.shape[1]))
-    failed = surrogate.failed_inputs_
-    if np.size(failed["kappa"]):
-        fixed_X = tf.features(failed["kappa"], failed["width"], failed["speed"], surrogate.bounds_, feat)
-        fixed_V = (post.constant * matern52(fixed_X, post.X, post.length_scale)) @ post._Linv.T
-
-    def conditional_variance(S: np.ndarray, VS: np.ndarray) -> np.ndarray:
-        """Candidates' latent variance after fictitious noisy observations at the feature points S."""
-        if not len(S):
-            return var0
-        C_SS = (post.constant * matern52(S, S, post.length_scale) + (post.noise + JITTER) * np.eye(len(S))
-                - VS @ VS.T)
-        C_aS = post.constant * matern52(X, S, post.length_scale) - V @ VS.T
-        chol = np.linalg.cholesky(C_SS)
-        W = np.linalg.solve(chol, C_aS.T)
-        return var0 - np.einsum("ij,ij->j", W, W)
-
+    terms = [_Uncertainty(surrogate, b, cand) for b in dict.fromkeys(DERIVED.get(q, q) for q in names)]
+    norms = [1.0] * len(terms) if len(terms) == 1 else [float(t.score([]).max()) or 1.0 for t in terms]
     picks, scores = [], []
     for _ in range(int(batch)):
-        S, VS = np.vstack([fixed_X, X[picks]]), np.vstack([fixed_V, V[picks]])
-        s = post.z_std * np.sqrt(np.maximum(conditional_variance(S, VS), 0.0))
-        sc = score(kind, mean, s)
+        sc = sum(t.score(picks) / n for t, n in zip(terms, norms))
         sc[picks] = -np.inf
         j = int(np.argmax(sc))
         picks.append(j)
