@@ -312,7 +312,8 @@ def test_failed_seeded_solve_is_retried_cold_and_retry_failed(serial, tmp_path):
     retried = np.array([i for ch in chains(design, 3) for s, i in zip(ch, ch[1:]) if far(s, i)])
     assert retried.size == 3 and (seeds >= 0).sum() == 3  # some seeded solves fail, some do not
     run_cold = str(tmp_path / "cold")
-    rep = campaign.run_campaign(design, model, run_cold, executor="serial", chain_length=3, progress=False)
+    rep = campaign.run_campaign(design, model, run_cold, executor="serial", chain_length=3, progress=False,
+                                path_retry=False)  # the path retry would solve them (tests/test_paths.py)
     assert rep.ok == 10
     cold = store.combine(run_cold)
     np.testing.assert_array_equal(cold["seeded_from"].values, seeds)
@@ -323,7 +324,7 @@ def test_failed_seeded_solve_is_retried_cold_and_retry_failed(serial, tmp_path):
     # without the cold retry the far-seeded samples fail; --resume --retry-failed then re-solves only those
     run = str(tmp_path / "nocold")
     rep = campaign.run_campaign(design, model, run, executor="serial", chain_length=3, progress=False,
-                                cold_retry=False)
+                                cold_retry=False, path_retry=False)
     assert rep.failed == 3
     first = store.combine(run)
     seeds_nc, status_nc = _expected_seeds(design, 3, far, cold_retry=False)
@@ -336,7 +337,7 @@ def test_failed_seeded_solve_is_retried_cold_and_retry_failed(serial, tmp_path):
         campaign.run_campaign(design, model, run, executor="serial", chain_length=3, retry_failed=True)
     kept = {i: os.path.getmtime(p) for i, p in store.finished_samples(run).items() if i not in retried}
     rep = campaign.run_campaign(design, model, run, executor="serial", chain_length=3, progress=False,
-                                resume=True, retry_failed=True)
+                                resume=True, retry_failed=True, path_retry=False)
     assert rep.ok == 10 and rep.solved_now == 3
     assert {i: os.path.getmtime(p) for i, p in store.finished_samples(run).items() if i not in retried} == kept
     _assert_same(store.combine(run), cold)

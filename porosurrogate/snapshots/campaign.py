@@ -170,21 +170,23 @@ class Seed:
 
 
 def solve_record(model, point: dict, initial, timeout: float | None = None,
-                 budget: float | None = None) -> tuple[dict, object]:
+                 budget: float | None = None, solve=None) -> tuple[dict, object]:
     """One solve turned into a sample record (status ok/failed); returns (record, result or None).
 
     ``timeout`` [s]: a solve running longer is stopped and recorded as failed;
-    ``budget`` [s]: the sample's whole budget, for the message (default ``timeout``)."""
+    ``budget`` [s]: the sample's whole budget, for the message (default ``timeout``);
+    ``solve``: the call that solves (default ``model.solve(point, initial)``).  A failed
+    record's ``error`` is the exception's type name (not stored)."""
     t0 = time.perf_counter()
     try:
-        res = call_with_timeout(lambda: model.solve(point, initial), timeout)
+        res = call_with_timeout(solve or (lambda: model.solve(point, initial)), timeout)
     except SampleTimeout:
         return {"status": "failed", "message": f"SampleTimeout: the solve exceeded the time budget of "
-                                               f"{budget or timeout:g} s",
+                                               f"{budget or timeout:g} s", "error": "SampleTimeout",
                 "qoi": {}, "newton_iterations": -1, "wall_time": time.perf_counter() - t0}, None
     except Exception as exc:  # recorded, the campaign goes on
         msg = " ".join(f"{type(exc).__name__}: {exc}".split())
-        return {"status": "failed", "message": msg, "qoi": {}, "newton_iterations": -1,
+        return {"status": "failed", "message": msg, "error": type(exc).__name__, "qoi": {}, "newton_iterations": -1,
                 "wall_time": time.perf_counter() - t0}, None
     stats = res.stats if isinstance(res.stats, dict) else vars(res.stats)
     iters = stats.get("newton_iterations", stats.get("iterations", -1))
@@ -196,7 +198,8 @@ def solve_record(model, point: dict, initial, timeout: float | None = None,
 
 def run_chain(model, run_dir: str, chain: list[int], points: list[dict], fields: bool,
               limit_threads: bool = True, cold_retry: bool = True,
-              timeout: float | None = None, seed: Seed | None = None) -> list[tuple[int, str]]:
+              timeout: float | None = None, seed: Seed | None = None,
+              path_retry: bool = True) -> list[tuple[int, str]]:
     """Solve one chain in order, writing each sample's record; returns [(index, status)].
 
     ``seed``: the converged state that starts the chain's first sample (default: a cold
@@ -207,8 +210,12 @@ def run_chain(model, run_dir: str, chain: list[int], points: list[dict], fields:
     ``cold_retry``: a seeded solve that fails is retried from a cold start
     (``initial=None``); the record then has ``seeded_from = -1`` and its wall time
     includes the failed attempt.  ``timeout`` [s] is the time budget of a sample,
-    shared by the seeded attempt and the cold retry.  ``limit_threads`` (in a worker
-    process) sets one BLAS/OpenMP thread for good."""
+    shared by the seeded attempt, the path retry and the cold retry.  ``path_retry``: a
+    seeded solve that fails (other than by a ``ParameterError`` or the time budget) is first
+    retried along the straight path from the seed to the sample (``paths.homotopy``); solved
+    so, the record keeps ``seeded_from`` = the seed and its message says so ("path retry:
+    ..."); if the path fails too, its message joins the cold retry's.  ``limit_threads`` (in
+    a worker process) sets one BLAS/OpenMP thread for good."""
     if limit_threads:
         _limit_threads()
     info = store.read_campaign(run_dir)
@@ -235,14 +242,17 @@ def run_chain(model, run_dir: str, chain: list[int], points: list[dict], fields:
                 continue
         rec, res = solve_record(model, point, seed, timeout)
         rec["seeded_from"] = -1 if seed is None else seed.index
+        if res is None and seed is not None and path_retry and rec.get("error") != "ParameterError":
+            rec, res = _path_retry(model, point, seed, rec, timeout)
         left = None if not timeout else timeout - rec["wall_time"]
         if res is None and seed is not None and cold_retry and (left is None or left > 0):
-            spent, first = rec["wall_time"], rec["message"]
+            spent, first, spent_path = rec["wall_time"], rec["message"], rec.get("path_retry", False)
             rec, res = solve_record(model, point, None, left, budget=timeout)
             rec["seeded_from"] = -1
             rec["wall_time"] += spent
             if res is None:
-                rec["message"] = f"{rec['message']} (cold retry; the seeded attempt: {first})"
+                before = "the path retry" if spent_path else "the seeded attempt"
+                rec["message"] = f"{rec['message']} (cold retry; {before}: {first})"
         if res is not None:
             if fields:
                 f = res.fields()
@@ -252,6 +262,37 @@ def run_chain(model, run_dir: str, chain: list[int], points: list[dict], fields:
         store.write_sample(run_dir, index, rec)
         out.append((index, rec["status"]))
     return out
+
+
+def _path_retry(model, point: dict, seed: Seed, rec: dict, timeout: float | None) -> tuple[dict, object]:
+    """After the failed seeded attempt ``rec``: the homotopy from ``seed`` within what is left of
+    ``timeout``; returns the (record, result or None) to go on with (wall time: both attempts)."""
+    from . import paths
+
+    left = None if not timeout else timeout - rec["wall_time"]
+    if left is not None and left <= 0:
+        return rec, None
+    try:
+        paths.coordinates(point), paths.coordinates(vars(seed))
+    except ValueError:  # an impossible point (e.g. a negative speed): no path to it, the first error stands
+        return rec, None
+    info = paths.PathInfo(origin=seed.index)
+    spent, first = rec["wall_time"], rec["message"]
+    new, res = solve_record(model, point, seed, left, budget=timeout,
+                            solve=lambda: paths.homotopy(model, seed, point, info=info)[0])
+    new["seeded_from"] = seed.index
+    new["wall_time"] += spent
+    if res is not None:
+        new["newton_iterations"] = info.newton_iterations
+        new["message"] = (f"path retry: solved along the straight path from sample {seed.index}, "
+                          f"{info.summary()} (the seeded attempt: {first})")
+        return new, res
+    if new.get("error") == "SampleTimeout":
+        new["message"] += (f" (in the path retry from sample {seed.index}, at {info.reached:.3g} of the way, "
+                           f"{info.summary()})")
+    new["message"] = f"{new['message']} (the seeded attempt: {first})"
+    new["path_retry"] = True
+    return new, None
 
 
 @dataclass
@@ -330,7 +371,7 @@ def run_campaign(design: Design, model, run_dir: str, *, executor: str = "pool",
                  scheduler: str | None = None, fields: bool = True, resume: bool = False,
                  chain_length: int = 6, progress: bool = True, retry_failed: bool = False,
                  cold_retry: bool = True, sample_timeout: float | None = None,
-                 seeds: dict | None = None) -> CampaignReport:
+                 seeds: dict | None = None, path_retry: bool = True) -> CampaignReport:
     """Run (or resume) a campaign into ``run_dir``; see the module docstring.
 
     ``seeds``: {index of a chain's first sample: Seed} starting those chains from given
@@ -338,7 +379,8 @@ def run_campaign(design: Design, model, run_dir: str, *, executor: str = "pool",
     ``workers`` is the number of worker processes (pool or local dask cluster);
     ``scheduler`` a dask scheduler address (``executor="dask"`` implied).
     ``retry_failed`` (with ``resume``) solves the samples recorded as failed again;
-    ``cold_retry`` retries a failed seeded solve from a cold start (see ``run_chain``);
+    ``path_retry`` retries a failed seeded solve along the path from its seed, and
+    ``cold_retry`` then from a cold start (see ``run_chain``);
     ``sample_timeout`` [s] is each sample's time budget (None: unlimited)."""
     if sample_timeout is not None and not sample_timeout > 0:
         raise ParameterError(f"sample timeout = {sample_timeout:g} s is out of range: allowed (0, inf) s")
@@ -372,7 +414,7 @@ def run_campaign(design: Design, model, run_dir: str, *, executor: str = "pool",
             with _threadpool_limit():
                 for ch, pts, seed in payload:
                     run_chain(model, run_dir, ch, pts, fields, limit_threads=False, cold_retry=cold_retry,
-                              timeout=sample_timeout, seed=seed)
+                              timeout=sample_timeout, seed=seed, path_retry=path_retry)
                     refresh()
         elif executor == "pool":
             import multiprocessing
@@ -385,7 +427,7 @@ def run_campaign(design: Design, model, run_dir: str, *, executor: str = "pool",
                                            mp_context=multiprocessing.get_context("spawn"))
             try:
                 futures = [pool.submit(run_chain, model, run_dir, ch, pts, fields, True, cold_retry, sample_timeout,
-                                       seed) for ch, pts, seed in payload]
+                                       seed, path_retry) for ch, pts, seed in payload]
                 _wait(futures, refresh)
             except CampaignError:
                 pool.shutdown(wait=False, cancel_futures=True)
@@ -404,7 +446,7 @@ def run_campaign(design: Design, model, run_dir: str, *, executor: str = "pool",
                 client, cluster = _client(workers, scheduler)
             try:
                 futures = [client.submit(run_chain, model, run_dir, ch, pts, fields, True, cold_retry, sample_timeout,
-                                         seed, pure=False)
+                                         seed, path_retry, pure=False)
                            for ch, pts, seed in payload]
                 _wait(futures, refresh)
             finally:

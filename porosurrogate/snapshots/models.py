@@ -103,6 +103,32 @@ class BearingModel:
         geo = BearingGeometry(width=point["width"], speed=point["speed"], interference=point["interference"])
         return bearing.solve_bearing(mat, geo, mesh=self.mesh, initial=initial, solver=self.solver, progress=False)
 
+    def path_step(self, point: dict, initial):
+        """One Newton solve at ``point`` from ``initial.x`` (a converged state nearby), to the
+        solve's final tolerance, without ``solve_bearing``'s fallbacks (log kappa continuation,
+        start-up): a step of a homotopy path (``paths.homotopy``), where a failure is answered by
+        a shorter step.  Returns an object with ``.x`` (the state) and ``.stats``
+        (``newton_iterations``); raises ``ConvergenceError``."""
+        from types import SimpleNamespace
+
+        from ..fom import bearing
+        from ..fom.newton import NewtonStats
+        from ..params import BearingGeometry
+
+        mat = preset("bearing", **{**self.material, "kappa": point["kappa"]})
+        geo = BearingGeometry(width=point["width"], speed=point["speed"], interference=point["interference"])
+        fom = bearing.BearingModel(mat, geo, self.mesh)
+        x = np.array(getattr(initial, "x", initial), float)
+        if x.shape != (fom.n_dofs,):
+            raise ParameterError(f"initial state has {x.size} values: allowed {fom.n_dofs} (mesh level {self.mesh!r})")
+        x[fom.fixed] = 0.0  # every Dirichlet value of the bearing is zero
+        stats = NewtonStats()
+        label = (f"path step (kappa={point['kappa']:.3e}, width={point['width'] * 1e3:.3f} mm, "
+                 f"speed={point['speed']:.3f} rad/s)")
+        x = fom.newton(x, fom.linear_solver(self.solver), label, stats, final=True)
+        return SimpleNamespace(x=x, stats={"newton_iterations": stats.iterations,
+                                           "factorizations": stats.factorizations})
+
     def qoi_metadata(self) -> dict:
         return dict(BEARING_QOIS)
 
