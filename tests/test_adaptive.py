@@ -11,13 +11,13 @@ import pytest
 
 from porosurrogate.cli import main
 from porosurrogate.snapshots.adaptive import SeedPool, training_dataset
+from porosurrogate.surrogate import COARSE_MODEL as SHIPPED
 from porosurrogate.surrogate import Surrogate
 from porosurrogate.surrogate import transforms as tf
 from porosurrogate.surrogate.acquisition import candidates, propose, score
 from tests.test_surrogate import BOUNDS, synthetic_dataset
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-SHIPPED = os.path.join(ROOT, "porosurrogate", "data", "bearing_gp.nc")
 TRAIN = os.path.join(ROOT, "datasets", "bearing_train.nc")
 
 

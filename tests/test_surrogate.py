@@ -15,12 +15,13 @@ import xarray as xr
 
 from porosurrogate.cli import main
 from porosurrogate.params import ParameterError
-from porosurrogate.surrogate import DEFAULT_MODEL, DERIVED, REGRESSED, ExtrapolationWarning, Surrogate
+from porosurrogate.surrogate import COARSE_MODEL, DEFAULT_MODEL, DERIVED, REGRESSED, ExtrapolationWarning, Surrogate
 from porosurrogate.surrogate import transforms as tf
 from porosurrogate.surrogate.posterior import Posterior
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TRAIN = os.path.join(ROOT, "datasets", "bearing_train.nc")
+TRAIN_DEFAULT = os.path.join(ROOT, "datasets", "bearing_default_train.nc")
 BOUNDS = {"kappa": (1e-17, 1e-12), "width": (1.5e-3, 8e-3), "speed": (0.1, 10.0)}
 
 
@@ -239,7 +240,9 @@ def test_query_cli_json_and_batch(tmp_path, capsys):
     assert main(["query", "--kappa", "1e-15", "--width", "3.5e-3", "--speed", "1", "--json", "-"]) == 0
     out = json.loads(capsys.readouterr().out)
     pt = out["points"][0]
-    assert out["model"]["mesh_level"] == "coarse" and pt["extrapolation"] is False
+    assert out["model"]["mesh_level"] == "default" and out["model"]["calibrated_to"] == "default mesh"
+    assert out["model"]["kind"] == "gp-mf" and out["model"]["low_mesh_level"] == "coarse"
+    assert pt["extrapolation"] is False
     assert set(pt["qoi"]) == set(REGRESSED) | set(DERIVED)
     f = pt["qoi"]["fluid_load_fraction_bs"]
     assert f["lower95"] < f["median"] < f["upper95"] and f["units"] == "1"
@@ -300,26 +303,52 @@ def test_map_cli(tmp_path, capsys):
         assert not (tmp_path / "bad.png").exists()
 
 
-def test_shipped_model_is_train_gp_of_the_shipped_dataset(tmp_path, capsys):
-    """The shipped model file is what ``train-gp`` writes from the shipped training set with
-    the default settings: same variables (to round-off) and the same metadata."""
-    out = tmp_path / "refit.nc"
-    assert main(["train-gp", "--dataset", TRAIN, "--out", str(out), "--quiet"]) == 0
-    with netCDF4.Dataset(DEFAULT_MODEL) as a, netCDF4.Dataset(out) as b:
+def _same_file(a_path, b_path):
+    with netCDF4.Dataset(a_path) as a, netCDF4.Dataset(b_path) as b:
         skip = {"created", "package_version"}
         assert {k: a.getncattr(k) for k in a.ncattrs() if k not in skip} == \
                {k: b.getncattr(k) for k in b.ncattrs() if k not in skip}
-        assert set(a.variables) == set(b.variables)
-        for name in a.variables:
-            np.testing.assert_allclose(b.variables[name][...], a.variables[name][...], rtol=1e-6, atol=1e-9,
-                                       err_msg=name)
-    shipped, refit = Surrogate.load(DEFAULT_MODEL), Surrogate.load(str(out))
+        groups = [("", a, b)] + [(g, a.groups[g], b.groups[g]) for g in a.groups]
+        assert set(a.groups) == set(b.groups)
+        for name, ga, gb in groups:
+            assert {k: ga.getncattr(k) for k in ga.ncattrs() if k not in skip} == \
+                   {k: gb.getncattr(k) for k in gb.ncattrs() if k not in skip}, name
+            assert set(ga.variables) == set(gb.variables)
+            for v in ga.variables:
+                # the data exactly; the fitted state to the optimiser's tolerance: L-BFGS-B stops in
+                # flat directions of the marginal likelihood ~1e-4 apart across scipy/BLAS builds
+                # (log marginal likelihood equal to 1e-9), which moves the predictions by ~1e-7
+                data = v.startswith(("train_", "failed_")) or v == "train_outputs"
+                want = np.asarray(ga.variables[v][...])
+                atol = 0.0 if data or not want.size else 1e-4 * np.abs(want).max()
+                np.testing.assert_allclose(gb.variables[v][...], want, rtol=1e-12 if data else 2e-3, atol=atol,
+                                           err_msg=f"{name}/{v}")
+    shipped, refit = Surrogate.load(a_path), Surrogate.load(str(b_path))
     pts = (np.logspace(-16.5, -12.5, 9), np.linspace(2e-3, 7e-3, 9), np.logspace(-0.8, 0.8, 9))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         a, b = shipped.predict(*pts), refit.predict(*pts)
     for q in shipped.qoi_names:
         np.testing.assert_allclose(b[q]["mean"], a[q]["mean"], rtol=1e-6)
+
+
+def test_shipped_coarse_model_is_train_gp_of_the_shipped_dataset(tmp_path):
+    """The shipped coarse model file is what ``train-gp`` writes from the shipped training set
+    with the default settings: same variables (to round-off) and the same metadata."""
+    out = tmp_path / "refit.nc"
+    assert main(["train-gp", "--dataset", TRAIN, "--out", str(out), "--quiet"]) == 0
+    _same_file(COARSE_MODEL, out)
+
+
+def test_shipped_default_model_is_the_multifidelity_train_gp(tmp_path):
+    """The model ``query`` uses without --model is the co-kriging of the shipped coarse and
+    default training sets, as ``train-gp --high-fidelity`` writes it; calibrated to default."""
+    out = tmp_path / "refit_mf.nc"
+    assert main(["train-gp", "--dataset", TRAIN, "--high-fidelity", TRAIN_DEFAULT, "--out", str(out),
+                 "--quiet"]) == 0
+    _same_file(DEFAULT_MODEL, out)
+    model = Surrogate.load(DEFAULT_MODEL)
+    assert model.kind == "gp-mf" and model.mesh_level_ == "default" and model.low_mesh_level_ == "coarse"
 
 
 # ----------------------------------------------------------------------------- multi-fidelity

@@ -10,7 +10,7 @@ import pytest
 
 from porosurrogate.cli import main
 from porosurrogate.snapshots.store import open_dataset
-from porosurrogate.surrogate import DEFAULT_MODEL, Surrogate
+from porosurrogate.surrogate import COARSE_MODEL, Surrogate
 from porosurrogate.validate import load_model, qoi_errors
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -21,7 +21,8 @@ TEST = os.path.join(ROOT, "datasets", "bearing_test.nc")
 def report(tmp_path_factory):
     d = tmp_path_factory.mktemp("validate")
     out, png = d / "v.json", d / "parity.png"
-    assert main(["validate", "--dataset", TEST, "--json", str(out), "--plot", str(png), "--quiet"]) == 0
+    assert main(["validate", "--model", COARSE_MODEL, "--dataset", TEST, "--json", str(out), "--plot", str(png),
+                 "--quiet"]) == 0
     return json.loads(out.read_text()), png
 
 
@@ -31,7 +32,7 @@ def test_report_shape_and_values(report):
     ds = open_dataset(TEST)
     ok = np.flatnonzero(ds.status.values == 0)
     assert rep["n_test"] == ok.size
-    model = Surrogate.load(DEFAULT_MODEL)
+    model = Surrogate.load(COARSE_MODEL)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         pred = model.predict(*(ds[p].values[ok] for p in ("kappa", "width", "speed")))

@@ -35,11 +35,12 @@ LOG = (True, False, True, False)
 
 class PathError(RuntimeError):
     """No path from the seed reached the sample; ``reached`` is the fraction of the way done
-    (0 = no step converged) and ``point`` the design point reached (SI)."""
+    (0 = no step converged), ``point`` the design point reached (SI) and ``state`` the last
+    converged state there (a ``campaign.Seed``; the seed itself if no step converged)."""
 
-    def __init__(self, message: str, reached: float, point: dict, steps: list):
+    def __init__(self, message: str, reached: float, point: dict, steps: list, state=None):
         super().__init__(message)
-        self.reached, self.point, self.steps = reached, point, steps
+        self.reached, self.point, self.steps, self.state = reached, point, steps, state
 
 
 @dataclass
@@ -114,7 +115,7 @@ def homotopy(model, seed, point: dict, *, first_step: float = 0.25, max_step: fl
         if deadline is not None and clock() > deadline:
             reached = point_at(c0 + t * (c1 - c0))
             raise PathError(f"path retry from sample {seed.index}: out of time at {t:.3g} of the way "
-                            f"({_fmt(reached)}), {info.summary()}", t, reached, info.steps)
+                            f"({_fmt(reached)}), {info.summary()}", t, reached, info.steps, state)
         t_new = min(1.0, t + h)
         if 1.0 - t_new < 0.25 * h:
             t_new = 1.0
@@ -134,7 +135,7 @@ def homotopy(model, seed, point: dict, *, first_step: float = 0.25, max_step: fl
                 raise PathError(
                     f"path retry from sample {seed.index}: {where}, {info.summary()}; a step of {t_new - t:.2g} "
                     f"beyond did not converge: the branch from the seed likely has a limit point (fold) there "
-                    f"(last step: {last_error[:300]})", t, reached, info.steps) from None
+                    f"(last step: {last_error[:300]})", t, reached, info.steps, state) from None
             h = 0.5 * (t_new - t)
             continue
         it = _iterations(res)

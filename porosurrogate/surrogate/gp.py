@@ -33,6 +33,11 @@ REGRESSED = {
     "total_load": "log", "fluid_load_fraction_bs": "logit", "fluid_load_fraction_ls": "logit",
     "peak_pressure": "log", "peak_von_mises": "log", "min_gap": "log",
 }
+# a load below FLOOR x the sample's total load, or a fraction within FLOOR of 0 or 1, is regressed
+# as that bound: no contact (the penalty law's exponential tail gives a solid LS load of 1e-104 N
+# at one default-level sample, fraction 1 to double precision), where log/logit would be ±inf
+FLOOR = 1e-5
+LOADS = ("fluid_load_bs", "solid_load_bs", "fluid_load_ls", "solid_load_ls")
 # derived QoI -> the fluid load fraction it is computed from
 DERIVED = {"fluid_solid_ratio_bs": "fluid_load_fraction_bs", "fluid_solid_ratio_ls": "fluid_load_fraction_ls"}
 PARAMETERS = ("kappa", "width", "speed")
@@ -83,6 +88,21 @@ def merge(datasets: list):
         bounds = np.array([np.ravel(d.attrs[f"bounds_{p}"]) for d in datasets])
         merged.attrs[f"bounds_{p}"] = np.array([bounds[:, 0].min(), bounds[:, 1].max()])
     return merged
+
+
+def regressed_values(dataset, qoi: str, ok: np.ndarray) -> np.ndarray:
+    """The values of ``qoi`` at the samples ``ok`` that the GP learns: positive loads raised to at
+    least ``FLOOR`` x total load, fractions clipped to [FLOOR, 1 − FLOOR] where they lie in [0, 1]."""
+    y = np.asarray(dataset[qoi].values, float)[ok]
+    if not np.all(np.isfinite(y)):
+        raise ParameterError(f"dataset QoI {qoi} has non-finite values at converged samples")
+    if qoi in LOADS:
+        low = FLOOR * np.abs(np.asarray(dataset["total_load"].values, float)[ok])
+        y = np.where((y > 0) & (y < low), low, y)
+    elif REGRESSED[qoi] == "logit":
+        inside = (y >= 0) & (y <= 1)
+        y = np.where(inside, np.clip(y, FLOOR, 1 - FLOOR), y)
+    return y
 
 
 class ExtrapolationWarning(UserWarning):
@@ -147,9 +167,7 @@ class Surrogate:
         self.train_outputs_, self.transforms_, self.posteriors_, self.features_ = {}, {}, {}, {}
         self.log_marginal_likelihood_, self.feature_log_marginal_likelihood_ = {}, {}
         for i, q in enumerate(tqdm(REGRESSED, desc="train-gp", unit="qoi", disable=not self.verbose)):
-            y = np.asarray(dataset[q].values, float)[ok]
-            if not np.all(np.isfinite(y)):
-                raise ParameterError(f"dataset QoI {q} has non-finite values at converged samples")
+            y = regressed_values(dataset, q, ok)
             kind = tf.choose_transform(y, REGRESSED[q])
             z = tf.forward(kind, y)
             # choose the feature set on single-start fits, then refit it with the restarts

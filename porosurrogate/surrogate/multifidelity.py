@@ -27,7 +27,7 @@ import numpy as np
 
 from ..params import ParameterError
 from . import transforms as tf
-from .gp import PARAMETERS, REGRESSED, Surrogate
+from .gp import PARAMETERS, REGRESSED, Surrogate, regressed_values
 from .posterior import Posterior
 
 RHO_BOUNDS = (-3.0, 3.0)
@@ -65,7 +65,7 @@ class MultiFidelitySurrogate(Surrogate):
         self.transforms_ = dict(lo.transforms_)
         self.train_outputs_, self.posteriors_, self.rho_, self.log_marginal_likelihood_ = {}, {}, {}, {}
         for i, q in enumerate(tqdm(REGRESSED, desc="train-gp (high)", unit="qoi", disable=not self.verbose)):
-            y = np.asarray(high[q].values, float)[ok]
+            y = regressed_values(high, q, ok)
             z = tf.forward(self.transforms_[q], y)
             if not np.all(np.isfinite(z)):
                 raise ParameterError(f"high-fidelity QoI {q} has values outside the low level's {self.transforms_[q]} "
