@@ -189,3 +189,46 @@ def test_the_path_retry_keeps_to_the_sample_budget(tmp_path):
     assert "(the seeded attempt: ConvergenceError" in msg
     assert 1.5 <= ds["wall_time"].values[1] < 2.2
     assert time.perf_counter() - t0 < 20
+
+
+@dataclass
+class StepModel(SeedPathModel):
+    """The seed-path cube with a ``path_step`` (its seeded solve, failing from over ``far`` x the
+    kappa); its ``solve`` refuses a seed from another point (it would be the bearing's fallback
+    path), so the runner must reach every sample by path steps and hand ``solve`` the converged
+    state at the sample itself."""
+
+    name: str = "step-path"
+
+    def path_step(self, point, initial):
+        return SeedPathModel.solve(self, point, initial)
+
+    def solve(self, point, initial=None):
+        if initial is not None and any(getattr(initial, n) != point[n] for n in paths.NAMES):
+            raise AssertionError(f"solve from another point ({initial.kappa:g} -> {point['kappa']:g})")
+        return super().solve(point, initial)
+
+
+def test_a_model_with_path_steps_goes_straight_to_the_path(tmp_path):
+    """With ``path_step`` the direct step is the path's first: sample 1 (1000x below its seed) is
+    solved by the path without any fallback of ``solve``; sample 2 (10x) by the direct step,
+    with no note; the QoIs are those of the cold retry's run."""
+    from porosurrogate.snapshots import models
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setitem(models.MODELS, "step-path", StepModel)
+        model = StepModel(mesh="coarse", steps=3, far=30.0)
+        run = str(tmp_path / "step")
+        rep = campaign.run_campaign(DESIGN, model, run, executor="serial", chain_length=3, progress=False)
+        assert rep.ok == 3
+        ds = store.combine(run)
+    np.testing.assert_array_equal(ds["seeded_from"].values, [-1, 0, 1])
+    msg = str(ds["message"].values[1])
+    assert msg.startswith("path retry: solved along the straight path from sample 0,") and \
+        msg.endswith("(the direct step failed)"), msg
+    assert str(ds["message"].values[2]) == ""
+    cold = campaign.run_campaign(DESIGN, SeedPathModel(mesh="coarse", steps=3, far=30.0), str(tmp_path / "cold"),
+                                 executor="serial", chain_length=3, progress=False, path_retry=False)
+    assert cold.ok == 3
+    np.testing.assert_allclose(ds["settlement"].values, store.combine(str(tmp_path / "cold"))["settlement"].values,
+                               rtol=1e-8)

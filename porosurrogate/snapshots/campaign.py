@@ -212,10 +212,13 @@ def run_chain(model, run_dir: str, chain: list[int], points: list[dict], fields:
     includes the failed attempt.  ``timeout`` [s] is the time budget of a sample,
     shared by the seeded attempt, the path retry and the cold retry.  ``path_retry``: a
     seeded solve that fails (other than by a ``ParameterError`` or the time budget) is first
-    retried along the straight path from the seed to the sample (``paths.homotopy``); solved
-    so, the record keeps ``seeded_from`` = the seed and its message says so ("path retry:
-    ..."); if the path fails too, its message joins the cold retry's.  ``limit_threads`` (in
-    a worker process) sets one BLAS/OpenMP thread for good."""
+    retried along the straight path from the seed to the sample (``paths.homotopy``); for a
+    model with ``path_step`` (the bearing) the path's first step is the direct solve itself and
+    replaces ``model.solve``'s own fallbacks (``_direct_path``).  Solved along a path, the
+    record keeps ``seeded_from`` = the seed and its message says so ("path retry: ..."); if
+    the path fails too, its message joins the cold retry's.  ``path_retry=False``: the seeded
+    ``model.solve`` and the cold retry only, as before.  ``limit_threads`` (in a worker
+    process) sets one BLAS/OpenMP thread for good."""
     if limit_threads:
         _limit_threads()
     info = store.read_campaign(run_dir)
@@ -240,10 +243,14 @@ def run_chain(model, run_dir: str, chain: list[int], points: list[dict], fields:
                     seed = Seed(x=rec["x"], index=index, **point)
                 out.append((index, rec["status"]))
                 continue
-        rec, res = solve_record(model, point, seed, timeout)
-        rec["seeded_from"] = -1 if seed is None else seed.index
-        if res is None and seed is not None and path_retry and rec.get("error") != "ParameterError":
-            rec, res = _path_retry(model, point, seed, rec, timeout)
+        if seed is not None and path_retry and _direct_path(model, point, seed):
+            rec, res = _path_retry(model, point, seed, None, timeout)
+        else:
+            rec, res = solve_record(model, point, seed, timeout)
+            rec["seeded_from"] = -1 if seed is None else seed.index
+            if res is None and seed is not None and path_retry and rec.get("error") != "ParameterError" \
+                    and _has_coordinates(point, seed):
+                rec, res = _path_retry(model, point, seed, rec, timeout)
         left = None if not timeout else timeout - rec["wall_time"]
         if res is None and seed is not None and cold_retry and (left is None or left > 0):
             spent, first, spent_path = rec["wall_time"], rec["message"], rec.get("path_retry", False)
@@ -264,33 +271,53 @@ def run_chain(model, run_dir: str, chain: list[int], points: list[dict], fields:
     return out
 
 
-def _path_retry(model, point: dict, seed: Seed, rec: dict, timeout: float | None) -> tuple[dict, object]:
-    """After the failed seeded attempt ``rec``: the homotopy from ``seed`` within what is left of
-    ``timeout``; returns the (record, result or None) to go on with (wall time: both attempts)."""
+def _has_coordinates(point: dict, seed: Seed) -> bool:
+    """Whether a path can join seed and point (finite, positive kappa and speed)."""
     from . import paths
 
-    left = None if not timeout else timeout - rec["wall_time"]
-    if left is not None and left <= 0:
-        return rec, None
     try:
         paths.coordinates(point), paths.coordinates(vars(seed))
-    except ValueError:  # an impossible point (e.g. a negative speed): no path to it, the first error stands
+    except ValueError:  # an impossible point (e.g. a negative speed)
+        return False
+    return True
+
+
+def _direct_path(model, point: dict, seed: Seed) -> bool:
+    """A model with ``path_step`` (the bearing) starts the path retry with the direct step itself
+    (the path's first step is the whole way: the same Newton solve ``model.solve`` starts with),
+    instead of after ``model.solve``'s own fallbacks: measured, the bearing's (log kappa
+    continuation at the sample's width and speed) took the whole 600 s budget in every failed
+    sample of the default-level campaigns (docs/snapshots.md, path retry)."""
+    return getattr(model, "path_step", None) is not None and _has_coordinates(point, seed)
+
+
+def _path_retry(model, point: dict, seed: Seed, rec: dict | None, timeout: float | None) -> tuple[dict, object]:
+    """The homotopy from ``seed`` within what is left of ``timeout`` after the failed seeded attempt
+    ``rec`` (None: the path's first step is the whole way, the direct attempt itself); returns the
+    (record, result or None) to go on with (wall time: all attempts)."""
+    from . import paths
+
+    spent, first = (0.0, "") if rec is None else (rec["wall_time"], rec["message"])
+    left = None if not timeout else timeout - spent
+    if left is not None and left <= 0:
         return rec, None
     info = paths.PathInfo(origin=seed.index)
-    spent, first = rec["wall_time"], rec["message"]
     new, res = solve_record(model, point, seed, left, budget=timeout,
-                            solve=lambda: paths.homotopy(model, seed, point, info=info)[0])
+                            solve=lambda: paths.homotopy(model, seed, point, info=info,
+                                                         first_step=1.0 if rec is None else 0.25)[0])
     new["seeded_from"] = seed.index
     new["wall_time"] += spent
+    before = "" if rec is None else f" (the seeded attempt: {first})"
     if res is not None:
         new["newton_iterations"] = info.newton_iterations
-        new["message"] = (f"path retry: solved along the straight path from sample {seed.index}, "
-                          f"{info.summary()} (the seeded attempt: {first})")
+        if rec is not None or len(info.steps) > 1:  # not the plain direct solve
+            new["message"] = (f"path retry: solved along the straight path from sample {seed.index}, "
+                              f"{info.summary()}{before or ' (the direct step failed)'}")
         return new, res
     if new.get("error") == "SampleTimeout":
         new["message"] += (f" (in the path retry from sample {seed.index}, at {info.reached:.3g} of the way, "
                            f"{info.summary()})")
-    new["message"] = f"{new['message']} (the seeded attempt: {first})"
+    new["message"] += before
     new["path_retry"] = True
     return new, None
 
