@@ -15,7 +15,7 @@ from porosurrogate.surrogate import COARSE_MODEL as SHIPPED
 from porosurrogate.surrogate import Surrogate
 from porosurrogate.surrogate import transforms as tf
 from porosurrogate.surrogate.acquisition import candidates, propose, score
-from tests.test_surrogate import BOUNDS, synthetic_dataset
+from test_surrogate import BOUNDS, synthetic_dataset
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TRAIN = os.path.join(ROOT, "datasets", "bearing_train.nc")
