@@ -331,10 +331,13 @@ def main(argv=None) -> int:
             if "diagnose" in todo and not r["ok"] and r.get("stall", {}).get("state") is not None:
                 st = r["stall"]
                 q = dict(st["point"])
-                d = tangent_check(fom_model(q, mesh), np.asarray(st["state"].x, float), q["kappa"])
-                r["diagnosis"] = [{"state": "path: last converged", **d}]
-                print(f"    {'path: last converged':36s} residual {d['residual']:.2e}  sigma_min {d['sigma_min']:.2e}  "
-                      f"|dx|/|x| {d['step']:.2e}", flush=True)
+                r["diagnosis"] = []
+                for label, pt, x in ((f"path origin {origin} (own point)", q0, y0),
+                                     ("path: last converged", q, np.asarray(st["state"].x, float))):
+                    d = tangent_check(fom_model(pt, mesh), x, pt["kappa"])
+                    r["diagnosis"].append({"state": label, **d})
+                    print(f"    {label:36s} residual {d['residual']:.2e}  sigma_min {d['sigma_min']:.2e}  "
+                          f"|dx|/|x| {d['step']:.2e}", flush=True)
             r.pop("stall", None)
         results.append({"sample": int(i), "point": p1, "predecessor": j, "attempts": rows})
     print("\n| sample | κ [m²] | w [mm] | Ω [rad/s] | " + " | ".join(
