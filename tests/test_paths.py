@@ -173,14 +173,14 @@ class SlowPathModel(SeedPathModel):
 
 
 def test_the_path_retry_keeps_to_the_sample_budget(tmp_path):
-    """A path of 0.4 s steps with a 1.5 s budget: sample 1 is stopped inside the path retry, the
-    record says so and the budget holds (the cold retry is left no time)."""
+    """A path of 0.4 s steps with a 1.5 s budget and no cold retry: sample 1 is stopped inside the
+    path retry, the record says so and the budget holds."""
     model = SlowPathModel(mesh="coarse", steps=3, far=30.0, delay=0.4)
     run = str(tmp_path / "slow")
     t0 = time.perf_counter()
     design = Design(kappa=DESIGN.kappa[:2], width=DESIGN.width[:2], speed=DESIGN.speed[:2])
     campaign.run_campaign(design, model, run, executor="serial", chain_length=3, progress=False,
-                          sample_timeout=1.5)
+                          sample_timeout=1.5, cold_retry=False)
     ds = store.combine(run)
     np.testing.assert_array_equal(ds["status"].values, [0, 1])
     msg = str(ds["message"].values[1])
@@ -189,6 +189,31 @@ def test_the_path_retry_keeps_to_the_sample_budget(tmp_path):
     assert "(the seeded attempt: ConvergenceError" in msg
     assert 1.5 <= ds["wall_time"].values[1] < 2.2
     assert time.perf_counter() - t0 < 20
+
+
+def test_the_path_retry_leaves_the_cold_retry_its_share(tmp_path):
+    """Seeded attempt and path steps of 0.4 s each, budget 4 s: the path needs 7 x 0.4 s (six
+    steps, two of them halved), so with a cold retry to follow it is stopped at PATH_SHARE (2 s)
+    and the cold start-up solves the sample within the budget; without one the path has the
+    whole budget and solves it."""
+    assert campaign.PATH_SHARE == 0.5
+    model = SlowPathModel(mesh="coarse", steps=3, far=30.0, delay=0.4)
+    design = Design(kappa=DESIGN.kappa[:2], width=DESIGN.width[:2], speed=DESIGN.speed[:2])
+    got = {}
+    for cold in (True, False):
+        run = str(tmp_path / f"cold-{cold}")
+        campaign.run_campaign(design, model, run, executor="serial", chain_length=3, progress=False,
+                              sample_timeout=4.0, cold_retry=cold)
+        got[cold] = store.combine(run)
+    ds = got[True]
+    np.testing.assert_array_equal(ds["status"].values, [0, 0])
+    assert int(ds["seeded_from"].values[1]) == -1 and ds["seed_kappa"].values[1] == 0.0  # the cold start-up's
+    assert 2.0 <= ds["wall_time"].values[1] < 4.0
+    ds = got[False]
+    np.testing.assert_array_equal(ds["status"].values, [0, 0])
+    assert int(ds["seeded_from"].values[1]) == 0
+    assert str(ds["message"].values[1]).startswith("path retry: solved along the straight path from sample 0")
+    assert ds["wall_time"].values[1] >= 2.8
 
 
 @dataclass

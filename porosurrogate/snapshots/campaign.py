@@ -210,7 +210,8 @@ def run_chain(model, run_dir: str, chain: list[int], points: list[dict], fields:
     ``cold_retry``: a seeded solve that fails is retried from a cold start
     (``initial=None``); the record then has ``seeded_from = -1`` and its wall time
     includes the failed attempt.  ``timeout`` [s] is the time budget of a sample,
-    shared by the seeded attempt, the path retry and the cold retry.  ``path_retry``: a
+    shared by the seeded attempt, the path retry and the cold retry; when a cold retry
+    follows, the path retry ends by ``PATH_SHARE`` of the budget.  ``path_retry``: a
     seeded solve that fails (other than by a ``ParameterError`` or the time budget) is first
     retried along the straight path from the seed to the sample (``paths.homotopy``); for a
     model with ``path_step`` (the bearing) the path's first step is the direct solve itself and
@@ -243,14 +244,15 @@ def run_chain(model, run_dir: str, chain: list[int], points: list[dict], fields:
                     seed = Seed(x=rec["x"], index=index, **point)
                 out.append((index, rec["status"]))
                 continue
+        share = PATH_SHARE * timeout if timeout and cold_retry else None
         if seed is not None and path_retry and _direct_path(model, point, seed):
-            rec, res = _path_retry(model, point, seed, None, timeout)
+            rec, res = _path_retry(model, point, seed, None, timeout, share)
         else:
             rec, res = solve_record(model, point, seed, timeout)
             rec["seeded_from"] = -1 if seed is None else seed.index
             if res is None and seed is not None and path_retry and rec.get("error") != "ParameterError" \
                     and _has_coordinates(point, seed):
-                rec, res = _path_retry(model, point, seed, rec, timeout)
+                rec, res = _path_retry(model, point, seed, rec, timeout, share)
         left = None if not timeout else timeout - rec["wall_time"]
         if res is None and seed is not None and cold_retry and (left is None or left > 0):
             spent, first, spent_path = rec["wall_time"], rec["message"], rec.get("path_retry", False)
@@ -269,6 +271,12 @@ def run_chain(model, run_dir: str, chain: list[int], points: list[dict], fields:
         store.write_sample(run_dir, index, rec)
         out.append((index, rec["status"]))
     return out
+
+
+# the fraction of a sample's time budget by which the path retry must end when a cold retry follows:
+# measured on `default`, two test samples whose direct step and path from a neighbour 1.5 decades
+# faster used the whole 900 s converged from a cold start-up in 149 s and 165 s (datasets/README.md)
+PATH_SHARE = 0.5
 
 
 def _has_coordinates(point: dict, seed: Seed) -> bool:
@@ -291,18 +299,21 @@ def _direct_path(model, point: dict, seed: Seed) -> bool:
     return getattr(model, "path_step", None) is not None and _has_coordinates(point, seed)
 
 
-def _path_retry(model, point: dict, seed: Seed, rec: dict | None, timeout: float | None) -> tuple[dict, object]:
+def _path_retry(model, point: dict, seed: Seed, rec: dict | None, timeout: float | None,
+                share: float | None = None) -> tuple[dict, object]:
     """The homotopy from ``seed`` within what is left of ``timeout`` after the failed seeded attempt
-    ``rec`` (None: the path's first step is the whole way, the direct attempt itself); returns the
-    (record, result or None) to go on with (wall time: all attempts)."""
+    ``rec`` (None: the path's first step is the whole way, the direct attempt itself), and ending
+    by ``share`` [s] of the budget (None: no such limit); returns the (record, result or None) to
+    go on with (wall time: all attempts)."""
     from . import paths
 
     spent, first = (0.0, "") if rec is None else (rec["wall_time"], rec["message"])
     left = None if not timeout else timeout - spent
-    if left is not None and left <= 0:
+    allowed = left if share is None else min(left, share - spent)
+    if allowed is not None and allowed <= 0:
         return rec, None
     info = paths.PathInfo(origin=seed.index)
-    new, res = solve_record(model, point, seed, left, budget=timeout,
+    new, res = solve_record(model, point, seed, allowed, budget=timeout,
                             solve=lambda: paths.homotopy(model, seed, point, info=info,
                                                          first_step=1.0 if rec is None else 0.25)[0])
     new["seeded_from"] = seed.index
@@ -315,6 +326,9 @@ def _path_retry(model, point: dict, seed: Seed, rec: dict | None, timeout: float
                               f"{info.summary()}{before or ' (the direct step failed)'}")
         return new, res
     if new.get("error") == "SampleTimeout":
+        if allowed < left:
+            new["message"] = (f"SampleTimeout: the path retry used its share ({share:g} s) of the sample's "
+                              f"time budget of {timeout:g} s")
         new["message"] += (f" (in the path retry from sample {seed.index}, at {info.reached:.3g} of the way, "
                            f"{info.summary()})")
     new["message"] += before
