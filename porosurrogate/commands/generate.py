@@ -63,8 +63,9 @@ def add_arguments(p):
     p.add_argument("--cold-retry", action=argparse.BooleanOptionalAction, default=True,
                    help="retry a failed seeded solve from a cold start-up (default yes)")
     p.add_argument("--sample-timeout", type=float, metavar="SECONDS",
-                   help="time budget of one sample (seeded attempt + cold retry); a solve over it is "
-                        "recorded as failed (default: unlimited)")
+                   help="time budget of one sample (seeded attempt and path retry, which end by half of it "
+                        "when a cold retry follows, + cold retry); a solve over it is recorded as failed "
+                        "(default: unlimited)")
     p.add_argument("--out", required=True, metavar="FILE.nc", help="the dataset to write (netCDF4)")
     add_param_option(p)
     add_solver_option(p)
