@@ -1,6 +1,6 @@
 """Multi-fidelity surrogate against either level alone, on the default-level test set, in one process.
 
-    python bench/multifidelity.py [--coarse datasets/bearing_train.nc]
+    python bench/multifidelity.py [--coarse datasets/bearing_train.nc ...]
                                   [--default datasets/bearing_default_train.nc]
                                   [--test datasets/bearing_default_test.nc]
 
@@ -28,6 +28,7 @@ sys.path.insert(0, ROOT)
 
 from porosurrogate.snapshots.store import open_dataset  # noqa: E402
 from porosurrogate.surrogate import MultiFidelitySurrogate, Surrogate  # noqa: E402
+from porosurrogate.surrogate.gp import merge  # noqa: E402
 from porosurrogate.validate import validate  # noqa: E402
 
 KEY = ["fluid_load_bs", "solid_load_bs", "fluid_load_ls", "solid_load_ls", "total_load", "peak_pressure"]
@@ -36,11 +37,13 @@ OTHER = ["fluid_load_fraction_bs", "fluid_load_fraction_ls", "peak_von_mises", "
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--coarse", default=os.path.join(ROOT, "datasets", "bearing_train.nc"))
+    ap.add_argument("--coarse", nargs="+", default=[os.path.join(ROOT, "datasets", "bearing_train.nc")],
+                    help="coarse training sets (default: the shipped multi-fidelity model's, bearing_train.nc)")
     ap.add_argument("--default", default=os.path.join(ROOT, "datasets", "bearing_default_train.nc"))
     ap.add_argument("--test", default=os.path.join(ROOT, "datasets", "bearing_default_test.nc"))
     args = ap.parse_args(argv)
-    coarse, default, test = (open_dataset(p) for p in (args.coarse, args.default, args.test))
+    coarse = merge([open_dataset(p) for p in args.coarse])
+    default, test = (open_dataset(p) for p in (args.default, args.test))
     models, fit = {}, {}
     for name, make in (("mf", lambda: MultiFidelitySurrogate().fit(coarse, default)),
                        ("default-only", lambda: Surrogate().fit(default)),

@@ -1,7 +1,9 @@
 """Benchmark of the GP surrogate: speed (in-process and from the shell) and accuracy against
 plain baselines on the same test set, in one process.
 
-    python bench/surrogate.py [--train datasets/bearing_train.nc] [--test datasets/bearing_test.nc]
+    python bench/surrogate.py [--train TRAIN.nc ...] [--test datasets/bearing_test.nc]
+
+(default training data: the shipped coarse model's, ``bearing_train.nc`` and the two adaptive sets)
 
 Speed table: one single-point query (median of 200), a 100 x 100 map (median of 5), a fit on
 the training set (default settings), and `porosurrogate query` from the shell (median of 5
@@ -33,6 +35,11 @@ sys.path.insert(0, ROOT)
 
 from porosurrogate.snapshots.store import open_dataset  # noqa: E402
 from porosurrogate.surrogate import REGRESSED, Surrogate  # noqa: E402
+from porosurrogate.surrogate.gp import merge  # noqa: E402
+
+# the shipped models' coarse training data (datasets/README.md, "The shipped surrogates")
+SHIPPED_COARSE = [os.path.join(ROOT, "datasets", f) for f in ("bearing_train.nc", "bearing_adaptive.nc",
+                                                               "bearing_adaptive_2.nc")]
 from porosurrogate.surrogate import transforms as tf  # noqa: E402
 from porosurrogate.surrogate.maps import design_map  # noqa: E402
 from porosurrogate.validate import converged, predictions_at, qoi_errors  # noqa: E402
@@ -120,10 +127,10 @@ def shell_time(argv, repeat=5):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--train", default=os.path.join(ROOT, "datasets", "bearing_train.nc"))
+    ap.add_argument("--train", nargs="+", default=SHIPPED_COARSE)
     ap.add_argument("--test", default=os.path.join(ROOT, "datasets", "bearing_test.nc"))
     args = ap.parse_args()
-    train, test = open_dataset(args.train), open_dataset(args.test)
+    train, test = merge([open_dataset(p) for p in args.train]), open_dataset(args.test)
 
     # ------------------------------------------------------------------ speed
     fit_time = median_time(lambda: Surrogate().fit(train), 1)

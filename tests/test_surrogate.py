@@ -21,6 +21,9 @@ from porosurrogate.surrogate.posterior import Posterior
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TRAIN = os.path.join(ROOT, "datasets", "bearing_train.nc")
+# the shipped coarse model's training data: the Sobol' set and the two adaptive sets (datasets/README.md);
+# the multi-fidelity model's coarse level is the Sobol' set alone (docs/surrogate.md, "Shipped models")
+TRAIN_SHIPPED = [TRAIN] + [os.path.join(ROOT, "datasets", f) for f in ("bearing_adaptive.nc", "bearing_adaptive_2.nc")]
 TRAIN_DEFAULT = os.path.join(ROOT, "datasets", "bearing_default_train.nc")
 BOUNDS = {"kappa": (1e-17, 1e-12), "width": (1.5e-3, 8e-3), "speed": (0.1, 10.0)}
 
@@ -336,7 +339,7 @@ def test_shipped_coarse_model_is_train_gp_of_the_shipped_dataset(tmp_path):
     """The shipped coarse model file is what ``train-gp`` writes from the shipped training set
     with the default settings: same variables (to round-off) and the same metadata."""
     out = tmp_path / "refit.nc"
-    assert main(["train-gp", "--dataset", TRAIN, "--out", str(out), "--quiet"]) == 0
+    assert main(["train-gp", "--dataset", *TRAIN_SHIPPED, "--out", str(out), "--quiet"]) == 0
     _same_file(COARSE_MODEL, out)
 
 

@@ -4,7 +4,8 @@
 ``DEFAULT_MODEL`` is the shipped model that ``query``, ``map`` and ``validate`` use without
 ``--model``: the multi-fidelity model of ``datasets/bearing_train.nc`` (coarse) and
 ``datasets/bearing_default_train.nc`` (default), calibrated to the default mesh.
-``COARSE_MODEL`` is the shipped single-fidelity model of the coarse training set alone.
+``COARSE_MODEL`` is the shipped single-fidelity model of the coarse sets alone (the Sobol' set and
+the two adaptive sets).
 Both are written by ``porosurrogate train-gp`` (datasets/README.md)."""
 
 import os
