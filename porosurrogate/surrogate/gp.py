@@ -80,7 +80,7 @@ def merge(datasets: list):
         if len(values) > 1:
             raise ParameterError(f"training datasets differ in {key} ({', '.join(sorted(values))}): one model "
                                  "learns one mesh level of one FOM revision (use --high-fidelity for a second level)")
-    keep = ["status", *(q for q in REGRESSED if all(q in d.variables for d in datasets))]
+    keep = ["status", *(q for q in (*REGRESSED, *DERIVED) if all(q in d.variables for d in datasets))]
     parts = [d.reset_coords()[keep + list(PARAMETERS)].drop_vars("sample", errors="ignore") for d in datasets]
     merged = xr.concat(parts, dim="sample").set_coords(list(PARAMETERS))
     merged.attrs = dict(first)
