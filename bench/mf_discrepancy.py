@@ -32,8 +32,7 @@ from porosurrogate.surrogate.gp import REGRESSED, regressed_values  # noqa: E402
 
 def leave_one_out(posterior) -> tuple[np.ndarray, np.ndarray]:
     """(errors, z-scores) of the GP's leave-one-out predictions of its own latent targets."""
-    K = posterior.L @ posterior.L.T
-    Kinv_diag = np.diag(np.linalg.inv(K))
+    Kinv_diag = (np.linalg.inv(posterior.L) ** 2).sum(axis=0)  # diag of K⁻¹ = L⁻ᵀ L⁻¹
     r = posterior.alpha / Kinv_diag
     return posterior.z_std * r, r * np.sqrt(Kinv_diag)
 

@@ -35,14 +35,14 @@ sys.path.insert(0, ROOT)
 
 from porosurrogate.snapshots.store import open_dataset  # noqa: E402
 from porosurrogate.surrogate import REGRESSED, Surrogate  # noqa: E402
-from porosurrogate.surrogate.gp import merge  # noqa: E402
-
-# the shipped models' coarse training data (datasets/README.md, "The shipped surrogates")
-SHIPPED_COARSE = [os.path.join(ROOT, "datasets", f) for f in ("bearing_train.nc", "bearing_adaptive.nc",
-                                                               "bearing_adaptive_2.nc")]
 from porosurrogate.surrogate import transforms as tf  # noqa: E402
+from porosurrogate.surrogate.gp import merge  # noqa: E402
 from porosurrogate.surrogate.maps import design_map  # noqa: E402
 from porosurrogate.validate import converged, predictions_at, qoi_errors  # noqa: E402
+
+# the shipped coarse model's training data (datasets/README.md, "The shipped surrogates")
+SHIPPED_COARSE = [os.path.join(ROOT, "datasets", f) for f in ("bearing_train.nc", "bearing_adaptive.nc",
+                                                               "bearing_adaptive_2.nc")]
 
 KEY = ["fluid_load_bs", "solid_load_bs", "fluid_load_ls", "solid_load_ls", "total_load", "peak_pressure",
        "fluid_load_fraction_bs", "fluid_load_fraction_ls", "peak_von_mises", "min_gap",

@@ -125,6 +125,13 @@ def _seed_path_registered():
 DESIGN = Design(kappa=[1e-12, 1e-15, 1e-16], width=[3e-3, 3.2e-3, 3.1e-3], speed=[1.0, 1.2, 1.1])
 
 
+def _run(model, run_dir, **options):
+    """``run_campaign`` of DESIGN in one chain, in this process: (report, combined dataset)."""
+    rep = campaign.run_campaign(DESIGN, model, str(run_dir), executor="serial", chain_length=3, progress=False,
+                                **options)
+    return rep, store.combine(str(run_dir))
+
+
 def test_run_chain_retries_along_the_path_before_the_cold_retry(tmp_path):
     """Seeded solves from a neighbour with over 30x the sample's kappa fail: sample 1 (1000x) is
     solved by the path retry (seeded_from stays 0, the memory QoI has the path's history, the seed
@@ -132,10 +139,8 @@ def test_run_chain_retries_along_the_path_before_the_cold_retry(tmp_path):
     seeded solve from 1.  Without the path retry sample 1 is retried cold."""
     assert chains(DESIGN, 3) == [[0, 1, 2]]
     model = SeedPathModel(mesh="coarse", steps=3, far=30.0)
-    run = str(tmp_path / "path")
-    rep = campaign.run_campaign(DESIGN, model, run, executor="serial", chain_length=3, progress=False)
+    rep, ds = _run(model, tmp_path / "path")
     assert rep.ok == 3
-    ds = store.combine(run)
     np.testing.assert_array_equal(ds["seeded_from"].values, [-1, 0, 1])
     msg = str(ds["message"].values[1])
     assert msg.startswith("path retry: solved along the straight path from sample 0"), msg
@@ -145,10 +150,7 @@ def test_run_chain_retries_along_the_path_before_the_cold_retry(tmp_path):
     assert str(ds["message"].values[2]) == "" and ds["seed_kappa"].values[2] == 1e-15
     assert ds["newton_iterations"].values[1] > 0
     # the same without the path retry: the cold retry solves sample 1
-    run = str(tmp_path / "cold")
-    rep = campaign.run_campaign(DESIGN, model, run, executor="serial", chain_length=3, progress=False,
-                                path_retry=False)
-    cold = store.combine(run)
+    rep, cold = _run(model, tmp_path / "cold", path_retry=False)
     assert rep.ok == 3
     np.testing.assert_array_equal(cold["seeded_from"].values, [-1, -1, 1])
     assert cold["seed_kappa"].values[1] == 0.0 and str(cold["message"].values[1]) == ""
@@ -242,18 +244,13 @@ def test_a_model_with_path_steps_goes_straight_to_the_path(tmp_path):
 
     with pytest.MonkeyPatch.context() as mp:
         mp.setitem(models.MODELS, "step-path", StepModel)
-        model = StepModel(mesh="coarse", steps=3, far=30.0)
-        run = str(tmp_path / "step")
-        rep = campaign.run_campaign(DESIGN, model, run, executor="serial", chain_length=3, progress=False)
+        rep, ds = _run(StepModel(mesh="coarse", steps=3, far=30.0), tmp_path / "step")
         assert rep.ok == 3
-        ds = store.combine(run)
     np.testing.assert_array_equal(ds["seeded_from"].values, [-1, 0, 1])
     msg = str(ds["message"].values[1])
     assert msg.startswith("path retry: solved along the straight path from sample 0,") and \
         msg.endswith("(the direct step failed)"), msg
     assert str(ds["message"].values[2]) == ""
-    cold = campaign.run_campaign(DESIGN, SeedPathModel(mesh="coarse", steps=3, far=30.0), str(tmp_path / "cold"),
-                                 executor="serial", chain_length=3, progress=False, path_retry=False)
+    cold, cold_ds = _run(SeedPathModel(mesh="coarse", steps=3, far=30.0), tmp_path / "cold", path_retry=False)
     assert cold.ok == 3
-    np.testing.assert_allclose(ds["settlement"].values, store.combine(str(tmp_path / "cold"))["settlement"].values,
-                               rtol=1e-8)
+    np.testing.assert_allclose(ds["settlement"].values, cold_ds["settlement"].values, rtol=1e-8)
