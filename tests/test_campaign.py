@@ -205,8 +205,10 @@ KILL_SCRIPT = textwrap.dedent("""
 
 def test_sigkill_then_resume_gives_every_sample_once(tmp_path):
     run = str(tmp_path / "run")
-    proc = subprocess.Popen([sys.executable, "-c", KILL_SCRIPT, run, os.path.dirname(__file__)],
-                            start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    log = tmp_path / "runner.log"  # a file, not /dev/null or a pipe: some sandboxes have no /dev/null
+    with open(log, "w") as out:
+        proc = subprocess.Popen([sys.executable, "-c", KILL_SCRIPT, run, os.path.dirname(__file__)],
+                                start_new_session=True, stdout=out, stderr=subprocess.STDOUT)
     deadline = time.time() + 120
     while time.time() < deadline and len(store.finished_samples(run)) < 3 and proc.poll() is None:
         time.sleep(0.05)
@@ -214,7 +216,7 @@ def test_sigkill_then_resume_gives_every_sample_once(tmp_path):
     proc.wait()
     finished = store.finished_samples(run)
     done = len(finished)
-    assert 3 <= done < 16, f"kill landed outside the campaign ({done} samples; {proc.stderr.read()[-500:]})"
+    assert 3 <= done < 16, f"kill landed outside the campaign ({done} samples; {log.read_text()[-500:]})"
     for path in finished.values():  # what was written is complete
         store.read_sample(path)
     # the kill cut a chain: the resume must seed its next sample from a stored record
