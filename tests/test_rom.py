@@ -157,8 +157,28 @@ def test_reduced_qois_match_full_qois_of_the_reconstructed_state(rom, train_ds):
         assert sol.qoi[name] == pytest.approx(q[name], rel=1e-9, abs=1e-14), name
     assert sol.qoi["peak_von_mises"] <= q["peak_von_mises"] * (1 + 1e-12)
     assert sol.qoi["peak_von_mises"] >= 0.9 * q["peak_von_mises"]
-    assert sol.error_indicator == sol.qoi["force_balance_residual"]
+    assert sol.indicators["force_balance_defect"] == sol.qoi["force_balance_residual"]
     assert sol.indicators["reduced_residual"] <= 1e3 * rom.meta["atol"]
+
+
+def test_error_indicator_is_the_half_basis_pressure_change(rom):
+    """The indicator is ||p - p_h|| / ||p|| with p_h one Newton step of the leading-half
+    sub-model (built here independently by truncation) from the truncated coordinates."""
+    from porosurrogate.rom.train import truncated
+
+    k, w, om = 2e-15, 4.1e-3, 1.3
+    sol = rom.solve(k, w, om)
+    assert sol.error_indicator == sol.indicators["hierarchical_p"]
+    half = truncated(rom, rom.r_u // 2, rom.r_p // 2)
+    _, op = half.operator(k, w, om)
+    qh = np.concatenate([sol.q[:half.r_u], sol.q[rom.r_u:rom.r_u + half.r_p]])
+    r, K = op.evaluate(qh)
+    qh = qh - np.linalg.solve(K, r)
+    p = rom.V[rom.n_u:] @ sol.q
+    p_h = half.V[rom.n_u:] @ qh
+    est = np.linalg.norm(p - p_h) / np.linalg.norm(p)
+    assert np.isfinite(est) and est > 0
+    assert sol.error_indicator == pytest.approx(est, rel=1e-8)
 
 
 def test_save_load_roundtrip_and_refusals(rom, tmp_path):

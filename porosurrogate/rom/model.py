@@ -119,6 +119,7 @@ class ReducedModel:
         # one evaluation now, so the kernels' compiled code is loaded before any timed solve
         _, op = self.operator(a["train_kappa"][0], a["train_width"][0], a["train_speed"][0])
         op.evaluate(a["train_q"][0])
+        self._half = None
         self.indicator_rows = np.searchsorted(self.local_global, a["indicator_dofs"])
         if not np.array_equal(self.local_global[self.indicator_rows], a["indicator_dofs"]):
             raise ParameterError("reduced model: indicator DOFs outside the sampled elements (inconsistent file)")
@@ -184,6 +185,44 @@ class ReducedModel:
             r += assemble_vector(n, t.dofs, Re)
         return float(np.linalg.norm(r[self.indicator_rows]))
 
+    def half_model(self) -> "ReducedModel":
+        """The sub-model on the leading half of each block's modes (same sampled elements and
+        weights: an ECSW fit on a basis also fits its leading sub-basis): the error indicator's
+        coarser reduced model.  Built on first use."""
+        if self._half is None:
+            from .train import truncated
+
+            self._half = truncated(self, max(1, self.r_u // 2), max(1, self.r_p // 2))
+        return self._half
+
+    def _half_coordinates(self, q: np.ndarray) -> np.ndarray:
+        h = self.half_model()
+        return np.concatenate([q[:h.r_u], q[self.r_u:self.r_u + h.r_p]])
+
+    def hierarchical_indicator(self, sb, q) -> float:
+        """Hierarchical error estimate of the pressure field (as hierarchical a-posteriori FE
+        estimators, under the saturation assumption that the reduced error falls with the basis
+        size): ||p - p_h|| / ||p|| at the vertices, p = V_p q_p and p_h that of x_h, the
+        leading-half sub-model's state on the same sampled elements, approximated by one Newton
+        step of the sub-model from the truncated q (one tangent of a quarter of the full
+        projection cost).  Measured: it ranks the test points' QoI and p errors (docs/rom.md,
+        section 7); the QoIs of that one-step state do not (the contact penalty amplifies its
+        gap error)."""
+        h = self.half_model()
+        w = self.sample_data
+        op = ReducedOperator(sb, h.V_loc, {"cells": w["cell_weight"], "film": w["film_weight"],
+                                           "contact": w["contact_weight"]}, r_u=h.r_u)
+        qh = self._half_coordinates(q)
+        r, K = op.evaluate(qh, want_matrix=True)
+        try:
+            qh = qh - np.linalg.solve(K, r)
+        except np.linalg.LinAlgError:
+            qh = qh - np.linalg.lstsq(K, r, rcond=None)[0]
+        p = self.arrays["Vp_vertices"] @ q[self.r_u:]
+        p_h = h.arrays["Vp_vertices"] @ qh[h.r_u:]
+        est = float(np.linalg.norm(p - p_h) / max(np.linalg.norm(p), 1e-300))
+        return est if np.isfinite(est) else float("inf")
+
     def solve(self, kappa, width, speed, check: bool = False, start=None) -> ReducedSolution:
         """Reduced solve at (kappa [m^2], width [m], speed [rad/s]); ``check``: also the full
         model's residual norm at the reconstructed state (builds the full model: slow).
@@ -230,10 +269,9 @@ class ReducedModel:
         qoi = reduced_qoi(self, sb, q, x_loc)
         t2 = time.perf_counter()
         ind_res = self.indicator(sb, x_loc)
-        # the error indicator: the global force-balance defect of the reduced state (wall load
-        # against the backing-surface and cut reactions, evaluated from the reduced fields): it
-        # ranked the test errors better than the sampled residual (docs/rom.md, section 7)
-        ind = qoi["force_balance_residual"]
+        # the error indicator: the hierarchical estimate of the pressure error; it ranked the test
+        # errors better than the force-balance defect and the sampled residual (docs/rom.md, 7)
+        ind = self.hierarchical_indicator(sb, q)
         t3 = time.perf_counter()
         timing = {"kernels": op.timing["kernels"], "projection": op.timing["projection"],
                   "reduced_solve": (t1 - t0) - op.timing["kernels"] - op.timing["projection"],
@@ -242,7 +280,9 @@ class ReducedModel:
         sol = ReducedSolution(q=q, qoi=qoi, params={"kappa": float(kappa), "width": float(width),
                                                     "speed": float(speed), "interference": self.interference},
                               online_time=t3 - t0, timing=timing, error_indicator=ind, newton=info,
-                              indicators={"force_balance_defect": ind, "sampled_residual": ind_res,
+                              indicators={"hierarchical_p": ind,
+                                          "force_balance_defect": qoi["force_balance_residual"],
+                                          "sampled_residual": ind_res,
                                           "reduced_residual": float(info["history"][-1])},
                               start_sample=int(self.arrays["train_sample"][i0]), model=self)
         if check:

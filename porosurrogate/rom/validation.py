@@ -74,9 +74,9 @@ def validation_extras(model, ds, indices, rel_errors: dict, fom: bool = False) -
         "field_norm": "nodal Euclidean (relative l2 over the P1 vertices for p, the P2 nodes for u)",
         "indicator_rank_correlation": spearman(ind[good], true_err[good]),
         "indicator_rank_correlation_field_p": spearman(ind[good], fe["p"][good]),
-        "indicator": "force-balance defect of the reduced state |W - R_BS - R_cuts| / |W|",
-        "sampled_residual_rank_correlation": spearman(
-            np.array([sols[j].indicators.get("sampled_residual", np.nan) for j in good]), true_err[good]),
+        "indicator": "hierarchical estimate ||p - p_h|| / ||p||, p_h: one Newton step of the half-basis sub-model",
+        **{f"{name}_rank_correlation": spearman(np.array([sols[j].indicators[name] for j in good]), true_err[good])
+           for name in ("force_balance_defect", "sampled_residual")},
         "indicator_against": ERROR_FOR_INDICATOR,
         "error_indicator": ind.tolist(),
         "newton_iterations": [int(s.newton["iterations"]) for s in sols],
