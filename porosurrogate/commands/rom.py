@@ -53,6 +53,6 @@ def run(args) -> int:
         f"  fluid load fraction BS {q['fluid_load_fraction_bs']:.3f} LS {q['fluid_load_fraction_ls']:.3f}; "
         f"peak p {q['peak_pressure']:.4g} Pa, min gap {q['min_gap']:.3g} m\n"
         f"  online {sol.online_time * 1e3:.1f} ms, {sol.newton['iterations']} reduced Newton iterations, "
-        f"error indicator {sol.error_indicator:.2e}"
+        f"error indicator {sol.error_indicator:.2e} (estimated relative p error)"
         + (f", full residual {sol.full_residual:.2e}" if sol.full_residual is not None else "")))
     return 0
