@@ -181,6 +181,28 @@ def test_error_indicator_is_the_half_basis_pressure_change(rom):
     assert sol.error_indicator == pytest.approx(est, rel=1e-8)
 
 
+def test_lagged_cells_tangent_reaches_the_plain_newton_root(rom):
+    """The terms' reduced residuals and tangents sum to the operator's; reduced Newton with the
+    cells' tangent lagged lands on the root of plain Newton (the residual is always exact) and
+    evaluates the cells' tangent less often."""
+    from porosurrogate.rom.solve import reduced_newton
+
+    k, w, om = 2e-15, 4.1e-3, 1.3
+    _, op = rom.operator(k, w, om)
+    q0 = rom.arrays["train_q"][rom.nearest(k, w, om)]
+    r, K = op.evaluate(q0)
+    parts = op.evaluate_terms(q0, list(op.weights))
+    np.testing.assert_allclose(sum(p[0] for p in parts.values()), r, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(sum(p[1] for p in parts.values()), K, rtol=1e-12, atol=1e-14)
+    assert op.lagged_terms == ("cells",)
+    q_plain, plain = reduced_newton(op, q0, atol=rom.meta["atol"], refresh=0.0)
+    q_lag, lag = reduced_newton(op, q0, atol=rom.meta["atol"], refresh=0.8)
+    assert plain["surface_tangents"] == 0 and plain["history"][-1] <= 1e3 * rom.meta["atol"]
+    assert lag["history"][-1] <= 1e3 * rom.meta["atol"]
+    assert lag["tangents"] < plain["tangents"]
+    assert np.linalg.norm(q_lag - q_plain) <= 1e-6 * np.linalg.norm(q_plain)
+
+
 def test_save_load_roundtrip_and_refusals(rom, tmp_path):
     from porosurrogate.rom import load_rom
 

@@ -168,6 +168,20 @@ class ReducedModel:
         w = 1.0 / np.maximum(d[near], 1e-12) ** 2
         return (w[:, None] * self.arrays["train_q"][near]).sum(axis=0) / w.sum()
 
+    def start_coordinates(self, op, kappa, width, speed, start=None):
+        """(training position i0, q0): Newton's start.  ``start`` given: that sample's coordinates;
+        else the nearest sample's, or the inverse-distance blend of the nearest states
+        (``blended_start``) when its reduced residual under ``op`` is smaller."""
+        i0 = self.nearest(kappa, width, speed) if start is None else int(start)
+        q0 = self.arrays["train_q"][i0]
+        if start is None:
+            qb = self.blended_start(kappa, width, speed)
+            r0 = np.linalg.norm(op.evaluate(q0, want_matrix=False)[0])
+            rb = np.linalg.norm(op.evaluate(qb, want_matrix=False)[0])
+            if np.isfinite(rb) and rb < r0:
+                q0 = qb
+        return i0, q0
+
     def indicator(self, sb, x_loc) -> float:
         """Norm of the full model's residual on the indicator DOFs (their element patches are
         sampled with weight 1): a sampled a-posteriori estimate of ||r(V q)||."""
@@ -248,22 +262,16 @@ class ReducedModel:
         self._check_point(kappa, width, speed)
         t0 = time.perf_counter()
         sb, op = self.operator(kappa, width, speed)
-        i0 = self.nearest(kappa, width, speed) if start is None else int(start)
-        q0 = self.arrays["train_q"][i0]
-        if start is None:
-            # a blend of the nearest training states (inverse-distance weights in the scaled
-            # parameter space) when its reduced residual is smaller than the nearest state's
-            qb = self.blended_start(kappa, width, speed)
-            r0 = np.linalg.norm(op.evaluate(q0, want_matrix=False)[0])
-            rb = np.linalg.norm(op.evaluate(qb, want_matrix=False)[0])
-            if np.isfinite(rb) and rb < r0:
-                q0 = qb
+        i0, q0 = self.start_coordinates(op, kappa, width, speed, start)
         label = f"reduced solve kappa={kappa:.3e} m^2 width={width:.4g} m speed={speed:.4g} rad/s"
         steps = 1
         try:
             q, info = reduced_newton(op, q0, atol=self.meta["atol"], label=label)
         except ConvergenceError as exc:
-            q, info, steps = self._continuation(op, sb, i0, kappa, width, speed, label, exc)
+            try:  # the lagged cells tangent can lead where Newton stalls: plain Newton from q0
+                q, info = reduced_newton(op, q0, atol=self.meta["atol"], label=label, refresh=0.0)
+            except ConvergenceError:
+                q, info, steps = self._continuation(op, sb, i0, kappa, width, speed, label, exc)
         t1 = time.perf_counter()
         x_loc = op.state(q)
         qoi = reduced_qoi(self, sb, q, x_loc)

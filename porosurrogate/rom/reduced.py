@@ -26,6 +26,7 @@ class ReducedOperator:
     block-diagonal too, and the contraction uses the blocks; None = treat V as dense)."""
 
     N_U_LOCAL = {"cells": 30, "film": 18, "contact": 18}
+    lagged_terms = ("cells",)  # the term whose tangent reduced Newton may keep (rom.solve)
 
     def __init__(self, sampled, V_loc: np.ndarray, weights: dict, r_u: int | None = None):
         self.sampled = sampled
@@ -60,44 +61,51 @@ class ReducedOperator:
 
     def evaluate(self, q: np.ndarray, want_matrix: bool = True):
         """(r^, K^ or None) at the reduced coordinates q."""
+        parts = self.evaluate_terms(q, list(self.weights), want_matrix)
+        r = sum(p[0] for p in parts.values()) if parts else np.zeros(self.r)
+        K = (sum(p[1] for p in parts.values()) if parts else np.zeros((self.r, self.r))) if want_matrix else None
+        return r, K
+
+    def evaluate_terms(self, q: np.ndarray, names, want_matrix: bool = True) -> dict:
+        """{term: (r^_term, K^_term or None)} of the named terms at q (the reduced solver
+        refreshes the terms' tangents separately)."""
         t0 = time.perf_counter()
         x = self.V @ q
-        parts = {}
-        for name in self.weights:
-            if self.active[name].size:
-                parts[name] = self._local(name, x, want_matrix)
+        local = {name: self._local(name, x, want_matrix) for name in names if self.active[name].size}
         t1 = time.perf_counter()
-        r = np.zeros(self.r)
-        K = np.zeros((self.r, self.r)) if want_matrix else None
-        ein = lambda spec, a, b: np.einsum(spec, a, b, optimize=True)  # noqa: E731
-        # (np.matmul on stacks of small matrices measured 30x slower than einsum here)
-        for name, (Re, Ke) in parts.items():
-            if self.r_u is None:
-                Ve = self.Ve[name]
-                n, m, rr = Ve.shape
-                r += Ve.reshape(n * m, rr).T @ Re.reshape(n * m)
-                if want_matrix:
-                    KV = ein("eij,ejr->eir", Ke, Ve)
-                    K += Ve.reshape(n * m, rr).T @ KV.reshape(n * m, rr)
-                continue
-            Vu, Vp = self.Ve[name]
-            n, mu, ru = Vu.shape
-            mp, rp = Vp.shape[1], Vp.shape[2]
-            cu, cp = slice(0, ru), slice(ru, self.r)
-            Vu2 = Vu.reshape(n * mu, ru)
-            r[cu] += Vu2.T @ Re[:, :mu].reshape(n * mu)
-            if mp:
-                Vp2 = Vp.reshape(n * mp, rp)
-                r[cp] += Vp2.T @ Re[:, mu:].reshape(n * mp)
-            if want_matrix:
-                K[cu, cu] += Vu2.T @ ein("eij,ejr->eir", Ke[:, :mu, :mu], Vu).reshape(n * mu, ru)
-                if mp:
-                    K[cu, cp] += Vu2.T @ ein("eij,ejr->eir", Ke[:, :mu, mu:], Vp).reshape(n * mu, rp)
-                    K[cp, cu] += Vp2.T @ ein("eij,ejr->eir", Ke[:, mu:, :mu], Vu).reshape(n * mp, ru)
-                    K[cp, cp] += Vp2.T @ ein("eij,ejr->eir", Ke[:, mu:, mu:], Vp).reshape(n * mp, rp)
+        parts = {name: self._project(name, Re, Ke if want_matrix else None) for name, (Re, Ke) in local.items()}
         t2 = time.perf_counter()
         self.timing["kernels"] += t1 - t0
         self.timing["projection"] += t2 - t1
+        return parts
+
+    def _project(self, name, Re, Ke):
+        """(V_e^T r_e summed, V_e^T K_e V_e summed or None) of one term's element arrays."""
+        ein = lambda spec, a, b: np.einsum(spec, a, b, optimize=True)  # noqa: E731
+        r = np.zeros(self.r)
+        K = np.zeros((self.r, self.r)) if Ke is not None else None
+        if self.r_u is None:
+            Ve = self.Ve[name]
+            n, m, rr = Ve.shape
+            r += Ve.reshape(n * m, rr).T @ Re.reshape(n * m)
+            if Ke is not None:
+                K += Ve.reshape(n * m, rr).T @ ein("eij,ejr->eir", Ke, Ve).reshape(n * m, rr)
+            return r, K
+        Vu, Vp = self.Ve[name]
+        n, mu, ru = Vu.shape
+        mp, rp = Vp.shape[1], Vp.shape[2]
+        cu, cp = slice(0, ru), slice(ru, self.r)
+        Vu2 = Vu.reshape(n * mu, ru)
+        r[cu] += Vu2.T @ Re[:, :mu].reshape(n * mu)
+        if mp:
+            Vp2 = Vp.reshape(n * mp, rp)
+            r[cp] += Vp2.T @ Re[:, mu:].reshape(n * mp)
+        if Ke is not None:
+            K[cu, cu] += Vu2.T @ ein("eij,ejr->eir", Ke[:, :mu, :mu], Vu).reshape(n * mu, ru)
+            if mp:
+                K[cu, cp] += Vu2.T @ ein("eij,ejr->eir", Ke[:, :mu, mu:], Vp).reshape(n * mu, rp)
+                K[cp, cu] += Vp2.T @ ein("eij,ejr->eir", Ke[:, mu:, :mu], Vu).reshape(n * mp, ru)
+                K[cp, cp] += Vp2.T @ ein("eij,ejr->eir", Ke[:, mu:, mu:], Vp).reshape(n * mp, rp)
         return r, K
 
     def element_contributions(self, name: str, x_loc: np.ndarray) -> np.ndarray:

@@ -6,11 +6,15 @@ nondimensional residual (nodal forces in G L^2, fluxes in L^3 / T), so ``atol`` 
 like the full model's absolute tolerance (``BearingOptions.atol`` = 1e-8; with an
 orthonormal V, ||V^T r|| <= ||r||).
 
-Chord steps (``reuse``, as the full model's modified Newton): after a step that lowered the
-residual norm to ``reuse`` times its previous value or less, the next correction reuses the
-last reduced tangent (trial points need residuals only: the element kernels without their
-matrices and no tangent contraction); a chord step that does not lower the residual is
-retried with a fresh tangent.
+Lagged bulk tangent.  The reduced tangent is the sum of the terms' tangents,
+K^ = K^_cells + K^_film + K^_contact.  The cells' part costs ~85 % of a tangent (993 cells
+against 100 + 100 facets) and changes slowly (neo-Hookean solid, Darcy flow); the film and
+the exponential contact penalty are where the nonlinearity is, and they are cheap.  So the
+surface terms' tangents are evaluated at every iterate, and the cells' (``operator.lagged_terms``)
+only when the last step cut ||r^|| by less than ``refresh`` (ratio new / old above it) or when
+a line search along the lagged tangent found no decrease; the fixed point is the same (the
+residual is always exact).  Measured on the 32 coarse test points: the median solve 0.90 s ->
+0.48 s with ``refresh`` = 0.8, the same solutions to 1e-8 (docs/experiments.md, session 12).
 """
 
 from __future__ import annotations
@@ -22,18 +26,23 @@ import numpy as np
 from ..fom.newton import ConvergenceError
 
 
-def reduced_newton(operator, q0: np.ndarray, atol: float = 1e-9, xtol: float = 1e-10, max_iter: int = 40,
-                   max_halvings: int = 12, label: str = "", reuse: float | None = 0.3):
-    """Solve r^(q) = 0 from q0.  Returns (q, info) with info = {"iterations" (linear solves),
-    "tangents", "history", "solve_seconds"}; raises ``ConvergenceError`` naming ``label`` and
-    the residual history."""
+def reduced_newton(operator, q0: np.ndarray, atol: float = 1e-9, xtol: float = 1e-10, max_iter: int = 60,
+                   max_halvings: int = 12, label: str = "", refresh: float = 0.9):
+    """Solve r^(q) = 0 from q0.  ``operator``: ``evaluate(q, want_matrix)`` -> (r^, K^) and
+    ``evaluate_terms(q, names)`` -> {name: (r^_name, K^_name)}, with ``lagged_terms`` (names
+    whose tangent may be kept from an earlier iterate; () = plain Newton).  Returns (q, info)
+    with info = {"iterations" (linear solves), "tangents" (of all terms), "surface_tangents"
+    (of the other terms only), "history", "solve_seconds"}; raises ``ConvergenceError``
+    naming ``label`` and the residual history."""
+    lagged = tuple(getattr(operator, "lagged_terms", ()))
+    names = list(operator.weights)
+    fresh = [n for n in names if n not in lagged]
     q = np.array(q0, float)
     r, _ = operator.evaluate(q, want_matrix=False)
     hist = [float(np.linalg.norm(r))]
-    K = None
-    stale = False  # K was computed at an earlier iterate
+    K_lag = None  # sum of the lagged terms' tangents, at an earlier (or this) iterate
     t_solve = 0.0
-    it = tangents = 0
+    it = tangents = surface = 0
     while True:
         if not np.isfinite(hist[-1]):
             raise ConvergenceError(f"{label}: the reduced residual is not finite", hist)
@@ -42,10 +51,14 @@ def reduced_newton(operator, q0: np.ndarray, atol: float = 1e-9, xtol: float = 1
         if it >= max_iter:
             raise ConvergenceError(f"{label}: reduced Newton did not converge in {max_iter} iterations "
                                    f"(residual {hist[-1]:.3e})", hist)
-        if K is None or stale and not (reuse is not None and len(hist) > 1 and hist[-1] <= reuse * hist[-2]):
-            r, K = operator.evaluate(q, want_matrix=True)
+        current = K_lag is None or (len(hist) > 1 and hist[-1] > refresh * hist[-2])
+        parts = operator.evaluate_terms(q, names if current else fresh)
+        if current:
+            K_lag = sum((parts[n][1] for n in lagged if n in parts), np.zeros((q.size, q.size)))
             tangents += 1
-            stale = False
+        else:
+            surface += 1
+        K = K_lag + sum((parts[n][1] for n in fresh if n in parts), np.zeros((q.size, q.size)))
         t0 = time.perf_counter()
         try:
             dq = -np.linalg.solve(K, r)
@@ -53,14 +66,14 @@ def reduced_newton(operator, q0: np.ndarray, atol: float = 1e-9, xtol: float = 1
             dq = -np.linalg.lstsq(K, r, rcond=None)[0]
         t_solve += time.perf_counter() - t0
         it += 1
-        if not stale and np.linalg.norm(dq) <= xtol * (1.0 + np.linalg.norm(q)):
+        if current and np.linalg.norm(dq) <= xtol * (1.0 + np.linalg.norm(q)):
             q = q + dq
             r, _ = operator.evaluate(q, want_matrix=False)
             hist.append(float(np.linalg.norm(r)))
             break
         step = 1.0
         accepted = False
-        for _ in range(max_halvings + 1 if not stale else 1):
+        for _ in range(max_halvings + 1):
             qn = q + step * dq
             rn, _ = operator.evaluate(qn, want_matrix=False)
             nn = float(np.linalg.norm(rn))
@@ -69,8 +82,8 @@ def reduced_newton(operator, q0: np.ndarray, atol: float = 1e-9, xtol: float = 1
                 break
             step *= 0.5
         if not accepted:
-            if stale:  # the chord step failed: a fresh tangent at the same iterate
-                K = None
+            if not current:  # the lagged tangent led nowhere: all tangents fresh at the same iterate
+                K_lag = None
                 continue
             if hist[-1] <= 1e3 * atol:  # a round-off floor just above the tolerance
                 break
@@ -78,5 +91,5 @@ def reduced_newton(operator, q0: np.ndarray, atol: float = 1e-9, xtol: float = 1
                                    f"({hist[-1]:.3e}) after {max_halvings} halvings", hist)
         q, r = qn, rn
         hist.append(nn)
-        stale = True
-    return q, {"iterations": it, "tangents": tangents, "history": hist, "solve_seconds": t_solve}
+    return q, {"iterations": it, "tangents": tangents, "surface_tangents": surface, "history": hist,
+               "solve_seconds": t_solve}

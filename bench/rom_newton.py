@@ -1,0 +1,80 @@
+"""Benchmark of reduced Newton's lagged cells tangent (``rom.solve.reduced_newton``, ``refresh``).
+
+    python bench/rom_newton.py --rom ROM.nc --test datasets/bearing_test.nc [--refresh 0,0.5,0.8,0.9]
+
+For every converged test point, from the start the reduced model uses (``start_coordinates``),
+reduced Newton runs once per ``refresh`` value, in a rotating order, in this process, on one
+numba / BLAS thread as ``ReducedModel.solve`` does.  ``refresh`` = 0 is plain Newton (every
+term's tangent at every iterate), the baseline of the ratios.  Prints a table: median Newton
+time and its ratio to the baseline's (over the points where both converge), median counts of
+full tangents / surface-only tangents / residuals, failures, and the largest difference of the
+root from the baseline's.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+import numpy as np
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--rom", required=True)
+    ap.add_argument("--test", default="datasets/bearing_test.nc")
+    ap.add_argument("--refresh", default="0,0.5,0.8,0.9")
+    a = ap.parse_args(argv)
+    import numba
+    from threadpoolctl import threadpool_limits
+
+    from porosurrogate.fom.newton import ConvergenceError
+    from porosurrogate.rom import load_rom
+    from porosurrogate.rom.solve import reduced_newton
+    from porosurrogate.snapshots.store import open_dataset
+
+    rom = load_rom(a.rom)
+    ds = open_dataset(a.test)
+    values = [float(v) for v in a.refresh.split(",")]
+    if values[0] != 0.0:
+        values.insert(0, 0.0)
+    idx = np.flatnonzero(ds["status"].values == 0)
+    res = {v: [] for v in values}  # per point: (seconds, tangents, surface tangents, residuals, q) or None
+    numba.set_num_threads(1)
+    with threadpool_limits(limits=1, user_api="blas"):
+        for n, i in enumerate(idx):
+            k, w, om = (float(ds[c].values[i]) for c in ("kappa", "width", "speed"))
+            order = values[n % len(values):] + values[:n % len(values)]
+            for v in order:
+                _, op = rom.operator(k, w, om)
+                _, q0 = rom.start_coordinates(op, k, w, om)
+                t0 = time.perf_counter()
+                try:
+                    q, info = reduced_newton(op, q0, atol=rom.meta["atol"], refresh=v)
+                    res[v].append((time.perf_counter() - t0, info["tangents"], info["surface_tangents"],
+                                   len(info["history"]), q))
+                except ConvergenceError:
+                    res[v].append(None)
+            print(f"\r  {n + 1}/{idx.size}", end="", file=sys.stderr)
+    print(file=sys.stderr)
+    base = res[0.0]
+    print(f"reduced Newton on {idx.size} converged test points of {a.test}, model {a.rom} "
+          f"(basis {rom.r_u} + {rom.r_p}, {rom.sampled_elements['cells']} cells)")
+    print("| refresh | median time [s] | ratio to plain Newton | full tangents | surface tangents | residuals "
+          "| failures | max root difference |")
+    print("|---|---|---|---|---|---|---|---|")
+    for v in values:
+        both = [j for j in range(idx.size) if res[v][j] is not None and base[j] is not None]
+        ok = [r for r in res[v] if r is not None]
+        t = np.median([res[v][j][0] for j in both])
+        tb = np.median([base[j][0] for j in both])
+        dq = max(np.linalg.norm(res[v][j][4] - base[j][4]) / np.linalg.norm(base[j][4]) for j in both)
+        med = [np.median([r[c] for r in ok]) for c in (1, 2, 3)]
+        print(f"| {v:g}{' (plain)' if v == 0 else ''} | {t:.3f} | {t / tb:.2f} | {med[0]:g} | {med[1]:g} | "
+              f"{med[2]:g} | {idx.size - len(ok)} | {dq:.1e} |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
