@@ -1,4 +1,5 @@
-"""Benchmark of reduced Newton's lagged cells tangent (``rom.solve.reduced_newton``, ``refresh``).
+"""Benchmark of reduced Newton's lagged cells tangent (``rom.solve.reduced_newton``, ``refresh``)
+and of the error indicator's step with the solve's lagged cells tangent.
 
     python bench/rom_newton.py --rom ROM.nc --test datasets/bearing_test.nc [--refresh 0,0.5,0.8,0.9]
 
@@ -8,7 +9,9 @@ numba / BLAS thread as ``ReducedModel.solve`` does.  ``refresh`` = 0 is plain Ne
 term's tangent at every iterate), the baseline of the ratios.  Prints a table: median Newton
 time and its ratio to the baseline's (over the points where both converge), median counts of
 full tangents / surface-only tangents / residuals, failures, and the largest difference of the
-root from the baseline's.
+root from the baseline's.  Then, at the default ``refresh``'s roots, the hierarchical indicator
+with its own cells tangent (baseline) and with the leading-half block of the solve's lagged one:
+median times, their ratio, and the largest relative change of the indicator's value.
 """
 
 from __future__ import annotations
@@ -17,7 +20,13 @@ import argparse
 import sys
 import time
 
+import inspect
+
 import numpy as np
+
+from porosurrogate.rom.solve import reduced_newton
+
+DEFAULT_REFRESH = inspect.signature(reduced_newton).parameters["refresh"].default
 
 
 def main(argv=None) -> int:
@@ -31,16 +40,18 @@ def main(argv=None) -> int:
 
     from porosurrogate.fom.newton import ConvergenceError
     from porosurrogate.rom import load_rom
-    from porosurrogate.rom.solve import reduced_newton
     from porosurrogate.snapshots.store import open_dataset
 
     rom = load_rom(a.rom)
     ds = open_dataset(a.test)
     values = [float(v) for v in a.refresh.split(",")]
+    if DEFAULT_REFRESH not in values:
+        values.append(DEFAULT_REFRESH)
     if values[0] != 0.0:
         values.insert(0, 0.0)
     idx = np.flatnonzero(ds["status"].values == 0)
     res = {v: [] for v in values}  # per point: (seconds, tangents, surface tangents, residuals, q) or None
+    ind = []  # per converged point of the default refresh: (own seconds, lagged seconds, own, lagged)
     numba.set_num_threads(1)
     with threadpool_limits(limits=1, user_api="blas"):
         for n, i in enumerate(idx):
@@ -54,6 +65,13 @@ def main(argv=None) -> int:
                     q, info = reduced_newton(op, q0, atol=rom.meta["atol"], refresh=v)
                     res[v].append((time.perf_counter() - t0, info["tangents"], info["surface_tangents"],
                                    len(info["history"]), q))
+                    if v == DEFAULT_REFRESH:
+                        sb = op.sampled
+                        t0 = time.perf_counter()
+                        own = rom.hierarchical_indicator(sb, q)
+                        t1 = time.perf_counter()
+                        lag = rom.hierarchical_indicator(sb, q, info["lagged_tangent"])
+                        ind.append((t1 - t0, time.perf_counter() - t1, own, lag))
                 except ConvergenceError:
                     res[v].append(None)
             print(f"\r  {n + 1}/{idx.size}", end="", file=sys.stderr)
@@ -73,6 +91,10 @@ def main(argv=None) -> int:
         med = [np.median([r[c] for r in ok]) for c in (1, 2, 3)]
         print(f"| {v:g}{' (plain)' if v == 0 else ''} | {t:.3f} | {t / tb:.2f} | {med[0]:g} | {med[1]:g} | "
               f"{med[2]:g} | {idx.size - len(ok)} | {dq:.1e} |")
+    own_t, lag_t = np.median([i[0] for i in ind]), np.median([i[1] for i in ind])
+    change = max(abs(i[3] - i[2]) / i[2] for i in ind)
+    print(f"\nindicator at {len(ind)} roots: own cells tangent {1e3 * own_t:.1f} ms, lagged {1e3 * lag_t:.1f} ms "
+          f"(ratio {lag_t / own_t:.2f}); largest relative change of the value {change:.2e}")
     return 0
 
 

@@ -163,16 +163,27 @@ def test_reduced_qois_match_full_qois_of_the_reconstructed_state(rom, train_ds):
 
 def test_error_indicator_is_the_half_basis_pressure_change(rom):
     """The indicator is ||p - p_h|| / ||p|| with p_h one Newton step of the leading-half
-    sub-model (built here independently by truncation) from the truncated coordinates."""
+    sub-model (built here independently by truncation) from the truncated coordinates, its
+    cells tangent the leading-half block of the solve's lagged one (the leading-half block of the
+    full model's cells tangent is the sub-model's own at the same state)."""
     from porosurrogate.rom.train import truncated
 
     k, w, om = 2e-15, 4.1e-3, 1.3
     sol = rom.solve(k, w, om)
     assert sol.error_indicator == sol.indicators["hierarchical_p"]
     half = truncated(rom, rom.r_u // 2, rom.r_p // 2)
+    cols = np.concatenate([np.arange(half.r_u), rom.r_u + np.arange(half.r_p)])
     _, op = half.operator(k, w, om)
-    qh = np.concatenate([sol.q[:half.r_u], sol.q[rom.r_u:rom.r_u + half.r_p]])
+    _, op_full = rom.operator(k, w, om)
+    q_pad = np.zeros_like(sol.q)
+    q_pad[cols] = sol.q[cols]  # the truncated state, in the full coordinates
+    K_cells_full = op_full.evaluate_terms(q_pad, ["cells"])["cells"][1]
+    K_cells_half = op.evaluate_terms(sol.q[cols], ["cells"])["cells"][1]
+    np.testing.assert_allclose(K_cells_full[np.ix_(cols, cols)], K_cells_half, rtol=0,
+                               atol=1e-12 * np.abs(K_cells_half).max())
+    qh = sol.q[cols]
     r, K = op.evaluate(qh)
+    K = K - op.evaluate_terms(qh, ["cells"])["cells"][1] + sol.newton["lagged_tangent"][np.ix_(cols, cols)]
     qh = qh - np.linalg.solve(K, r)
     p = rom.V[rom.n_u:] @ sol.q
     p_h = half.V[rom.n_u:] @ qh

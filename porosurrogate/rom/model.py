@@ -209,25 +209,36 @@ class ReducedModel:
             self._half = truncated(self, max(1, self.r_u // 2), max(1, self.r_p // 2))
         return self._half
 
-    def _half_coordinates(self, q: np.ndarray) -> np.ndarray:
+    def _half_columns(self) -> np.ndarray:
+        """Positions of the half model's coordinates among this model's."""
         h = self.half_model()
-        return np.concatenate([q[:h.r_u], q[self.r_u:self.r_u + h.r_p]])
+        return np.concatenate([np.arange(h.r_u), self.r_u + np.arange(h.r_p)])
 
-    def hierarchical_indicator(self, sb, q) -> float:
+    def hierarchical_indicator(self, sb, q, lagged_tangent=None) -> float:
         """Hierarchical error estimate of the pressure field (as hierarchical a-posteriori FE
         estimators, under the saturation assumption that the reduced error falls with the basis
         size): ||p - p_h|| / ||p|| at the vertices, p = V_p q_p and p_h that of x_h, the
         leading-half sub-model's state on the same sampled elements, approximated by one Newton
-        step of the sub-model from the truncated q (one tangent of a quarter of the full
-        projection cost).  Measured: it ranks the test points' QoI and p errors (docs/rom.md,
-        section 7); the QoIs of that one-step state do not (the contact penalty amplifies its
-        gap error)."""
+        step of the sub-model from the truncated q.  The step's tangent is the sub-model's own at
+        the truncated state, except that with ``lagged_tangent`` (the solve's lagged cells
+        tangent, r x r) the cells' part is its leading-half sub-block, as in the solve (the
+        surface terms' tangents are fresh).  Measured: it ranks the test points' QoI and p errors
+        (docs/rom.md, section 7); the QoIs of that one-step state do not (the contact penalty
+        amplifies its gap error)."""
         h = self.half_model()
         w = self.sample_data
         op = ReducedOperator(sb, h.V_loc, {"cells": w["cell_weight"], "film": w["film_weight"],
                                            "contact": w["contact_weight"]}, r_u=h.r_u)
-        qh = self._half_coordinates(q)
-        r, K = op.evaluate(qh, want_matrix=True)
+        cols = self._half_columns()
+        qh = q[cols]
+        if lagged_tangent is None:
+            r, K = op.evaluate(qh, want_matrix=True)
+        else:
+            fresh = [n for n in op.weights if n not in op.lagged_terms]
+            parts = op.evaluate_terms(qh, fresh)
+            parts.update(op.evaluate_terms(qh, op.lagged_terms, want_matrix=False))
+            r = sum(p[0] for p in parts.values())
+            K = lagged_tangent[np.ix_(cols, cols)] + sum(parts[n][1] for n in fresh if n in parts)
         try:
             qh = qh - np.linalg.solve(K, r)
         except np.linalg.LinAlgError:
@@ -279,7 +290,7 @@ class ReducedModel:
         ind_res = self.indicator(sb, x_loc)
         # the error indicator: the hierarchical estimate of the pressure error; it ranked the test
         # errors better than the force-balance defect and the sampled residual (docs/rom.md, 7)
-        ind = self.hierarchical_indicator(sb, q)
+        ind = self.hierarchical_indicator(sb, q, info.get("lagged_tangent"))
         t3 = time.perf_counter()
         timing = {"kernels": op.timing["kernels"], "projection": op.timing["projection"],
                   "reduced_solve": (t1 - t0) - op.timing["kernels"] - op.timing["projection"],

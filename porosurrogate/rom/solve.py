@@ -32,7 +32,8 @@ def reduced_newton(operator, q0: np.ndarray, atol: float = 1e-9, xtol: float = 1
     ``evaluate_terms(q, names)`` -> {name: (r^_name, K^_name)}, with ``lagged_terms`` (names
     whose tangent may be kept from an earlier iterate; () = plain Newton).  Returns (q, info)
     with info = {"iterations" (linear solves), "tangents" (of all terms), "surface_tangents"
-    (of the other terms only), "history", "solve_seconds"}; raises ``ConvergenceError``
+    (of the other terms only), "history", "solve_seconds", "lagged_tangent" (the lagged terms'
+    last tangent, or None)}; raises ``ConvergenceError``
     naming ``label`` and the residual history."""
     lagged = tuple(getattr(operator, "lagged_terms", ()))
     names = list(operator.weights)
@@ -92,4 +93,4 @@ def reduced_newton(operator, q0: np.ndarray, atol: float = 1e-9, xtol: float = 1
         q, r = qn, rn
         hist.append(nn)
     return q, {"iterations": it, "tangents": tangents, "surface_tangents": surface, "history": hist,
-               "solve_seconds": t_solve}
+               "solve_seconds": t_solve, "lagged_tangent": K_lag}
