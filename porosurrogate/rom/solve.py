@@ -11,10 +11,11 @@ K^ = K^_cells + K^_film + K^_contact.  The cells' part costs ~85 % of a tangent 
 against 100 + 100 facets) and changes slowly (neo-Hookean solid, Darcy flow); the film and
 the exponential contact penalty are where the nonlinearity is, and they are cheap.  So the
 surface terms' tangents are evaluated at every iterate, and the cells' (``operator.lagged_terms``)
-only when the last step cut ||r^|| by less than ``refresh`` (ratio new / old above it) or when
-a line search along the lagged tangent found no decrease; the fixed point is the same (the
-residual is always exact).  Measured on the 32 coarse test points: the median solve 0.90 s ->
-0.48 s with ``refresh`` = 0.8, the same solutions to 1e-8 (docs/experiments.md, session 12).
+only when the last step left ||r^|| above ``refresh`` times its previous value or when a line
+search along the lagged tangent found no decrease (``refresh`` = 0: plain Newton); the fixed point is the same (the
+residual is always exact).  Measured on the 32 coarse test points (``bench/rom_newton.py``):
+median Newton 0.72 s -> 0.23 s with ``refresh`` = 0.9 (1 full + 10 surface tangents), the same
+roots to 3e-9.
 """
 
 from __future__ import annotations
