@@ -214,6 +214,28 @@ def test_lagged_cells_tangent_reaches_the_plain_newton_root(rom):
     assert np.linalg.norm(q_lag - q_plain) <= 1e-6 * np.linalg.norm(q_plain)
 
 
+def test_continuation_fallback_lands_on_the_direct_root_and_fails_fast_at_its_start(rom, train_ds, few):
+    """The continuation (the fallback after Newton fails) starts from the reduced solution at the
+    training sample's own parameters and ends on the root that direct Newton finds; when Newton
+    fails already there, it stops with a message naming the sample."""
+    from porosurrogate.fom.newton import ConvergenceError
+
+    k, w, om = 2e-15, 4.1e-3, 1.3
+    sb, op = rom.operator(k, w, om)
+    i0 = rom.nearest(k, w, om)
+    direct = rom.solve(k, w, om, start=i0)
+    q, info, steps = rom._continuation(op, sb, i0, k, w, om, "test", ConvergenceError("direct failed", [1.0]))
+    assert steps >= 2 and info["history"][-1] <= 1e3 * rom.meta["atol"]
+    assert np.linalg.norm(q - direct.q) <= 1e-6 * np.linalg.norm(direct.q)
+    broken = rom.arrays["train_q"].copy()
+    rom.arrays["train_q"][i0] = np.nan  # no reduced solution from a NaN start
+    try:
+        with pytest.raises(ConvergenceError, match=f"training sample {int(rom.arrays['train_sample'][i0])}'s own"):
+            rom._continuation(op, sb, i0, k, w, om, "test", ConvergenceError("direct failed", [1.0]))
+    finally:
+        rom.arrays["train_q"][:] = broken
+
+
 def test_save_load_roundtrip_and_refusals(rom, tmp_path):
     from porosurrogate.rom import load_rom
 

@@ -310,15 +310,24 @@ class ReducedModel:
 
     def _continuation(self, op, sb, i0, kappa, width, speed, label, first_exc):
         """Fallback: homotopy from the start sample's parameters to the target (log kappa,
-        width, log speed linearly in t), step halving on failure."""
+        width, log speed linearly in t), step halving on failure.  It starts from the reduced
+        model's own solution at the sample's parameters (t = 0, from the sample's projected
+        state); where reduced Newton fails already there, it stops."""
         from ..fom.newton import ConvergenceError
 
         a = self.arrays
         p0 = np.array([math.log10(a["train_kappa"][i0]), a["train_width"][i0], math.log10(a["train_speed"][i0])])
         p1 = np.array([math.log10(kappa), width, math.log10(speed)])
-        q = a["train_q"][i0].copy()
-        t, dt, steps, its = 0.0, 0.25, 0, 0
         hist = list(first_exc.history)
+        _, op0 = self.operator(a["train_kappa"][i0], a["train_width"][i0], a["train_speed"][i0])
+        try:
+            q, info = reduced_newton(op0, a["train_q"][i0], atol=self.meta["atol"], label=label)
+        except ConvergenceError as exc:
+            raise ConvergenceError(f"{first_exc} -- and reduced Newton does not converge at training sample "
+                                   f"{int(a['train_sample'][i0])}'s own parameters from its projected state, "
+                                   "where the continuation would start", hist + exc.history) from None
+        t, dt, steps, its = 0.0, 0.25, 0, info["iterations"]
+        hist += info["history"]
         while t < 1.0:
             tn = min(1.0, t + dt)
             pk = p0 + tn * (p1 - p0)
