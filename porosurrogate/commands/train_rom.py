@@ -21,7 +21,7 @@ def add_arguments(p):
     p.add_argument("--band-weight", type=float, default=None,
                    help="weight of the contact band's displacement in the POD inner product (default 30; 1 = plain)")
     p.add_argument("--no-hyper", action="store_true", help="no hyper-reduction: every cell with weight 1 (slow)")
-    p.add_argument("--ecsw-tol", type=float, default=None, help="ECSW fit tolerance (default 3e-2)")
+    p.add_argument("--ecsw-tol", type=float, default=None, help="ECSW fit tolerance (default 1e-2)")
     p.add_argument("--out", required=True, metavar="ROM.nc", help="reduced model file to write (netCDF)")
     add_common_output(p)
 

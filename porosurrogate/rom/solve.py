@@ -7,8 +7,8 @@ like the full model's absolute tolerance (``BearingOptions.atol`` = 1e-8; with a
 orthonormal V, ||V^T r|| <= ||r||).
 
 Lagged bulk tangent.  The reduced tangent is the sum of the terms' tangents,
-K^ = K^_cells + K^_film + K^_contact.  The cells' part costs ~85 % of a tangent (993 cells
-against 100 + 100 facets) and changes slowly (neo-Hookean solid, Darcy flow); the film and
+K^ = K^_cells + K^_film + K^_contact.  The cells' part costs ~85 % of a tangent (~1000 cells
+against 100 + 100 facets on `coarse`) and changes slowly (neo-Hookean solid, Darcy flow); the film and
 the exponential contact penalty are where the nonlinearity is, and they are cheap.  So the
 surface terms' tangents are evaluated at every iterate, and the cells' (``operator.lagged_terms``)
 only when the last step left ||r^|| above ``refresh`` times its previous value or when a line
