@@ -25,3 +25,22 @@ def test_failed_write_leaves_existing_file_and_no_temporary(tmp_path):
 def test_json_to_stdout(capsys):
     write_json("-", {"x": [1.5]})
     assert json.loads(capsys.readouterr().out) == {"x": [1.5]}
+
+
+def test_json_to_a_pipe_writes_through_it_and_keeps_it_a_pipe(tmp_path):
+    """A device or pipe target (``--json /dev/null``) is written in place: renaming a temporary
+    file onto it would replace /dev/null with a regular file (it did, on the project's machines)."""
+    import os
+    import stat
+    import threading
+
+    fifo = tmp_path / "out.fifo"
+    os.mkfifo(fifo)
+    got = []
+    reader = threading.Thread(target=lambda: got.append(open(fifo).read()), daemon=True)
+    reader.start()
+    write_json(str(fifo), {"a": 2})
+    reader.join(timeout=10)
+    assert stat.S_ISFIFO(os.stat(fifo).st_mode)
+    assert json.loads(got[0]) == {"a": 2}
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out.fifo"]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import stat
 import sys
 import tempfile
 
@@ -11,7 +12,16 @@ import numpy as np
 
 
 def atomic_write(path: str, write) -> None:
-    """Call ``write(tmp_path)`` then rename onto ``path``: never leaves a partial file."""
+    """Call ``write(tmp_path)`` then rename onto ``path``: never leaves a partial file.  A path
+    that is a device or a pipe (``--json /dev/null``, ``/dev/stdout``) is written in place:
+    renaming onto it would replace the device with a regular file."""
+    try:
+        mode = os.stat(path).st_mode
+    except OSError:
+        mode = 0
+    if stat.S_ISCHR(mode) or stat.S_ISBLK(mode) or stat.S_ISFIFO(mode):
+        write(path)
+        return
     directory = os.path.dirname(os.path.abspath(path)) or "."
     os.makedirs(directory, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=os.path.splitext(path)[1], dir=directory)
