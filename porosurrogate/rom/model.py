@@ -327,6 +327,8 @@ class ReducedModel:
             raise ConvergenceError(f"{first_exc} -- and reduced Newton does not converge at training sample "
                                    f"{int(a['train_sample'][i0])}'s own parameters from its projected state, "
                                    "where the continuation would start", hist + exc.history) from None
+        for k in op.timing:
+            op.timing[k] += op0.timing[k]
         t, dt, steps, its = 0.0, 0.25, 0, info["iterations"]
         hist += info["history"]
         while t < 1.0:
