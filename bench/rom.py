@@ -282,6 +282,8 @@ def plot_study(study, path):
     axs[0].semilogy(r, [med(s["floor_u"]) for s in study], "k:", label="POD projection (u)")
     axs[0].semilogy(r, [med(s["hyper"]["u"]) for s in study], "o-", label="ROM, ECSW (u)")
     axs[0].set_title("field error (median over test points)")
+    axs[0].set_ylabel("relative nodal l2 error")
+    axs[1].set_ylabel("relative error")
     axs[1].semilogy(r, [med(s["hyper"]["qoi"]) for s in study], "o-", label="ROM, ECSW")
     if "nohyper" in study[0]:
         axs[1].semilogy(r, [med(s["nohyper"]["qoi"]) for s in study], "s-", label="ROM, no hyper")
