@@ -201,8 +201,9 @@ def main(argv=None):
     split = {k: float(np.median([s.timing[k] for s in good])) for k in good[0].timing}
     rec = np.asarray(test["wall_time"].values, float)[te_idx]
     ind = np.array([s.error_indicator if s is not None else np.nan for s in sols])
-    true_err = np.nanmax(np.vstack([err[n] for n in QOI_MAIN]), axis=0)
-    okm = np.isfinite(ind)
+    okm = np.isfinite(ind)  # the failed points (NaN errors) are left out
+    true_err = np.full(ind.size, np.nan)
+    true_err[okm] = np.nanmax(np.vstack([err[n][okm] for n in QOI_MAIN]), axis=0)
     print(f"\nonline time per solve (QoIs included): median {np.median(online) * 1e3:.1f} ms, max "
           f"{online.max() * 1e3:.1f} ms; split (medians) " + ", ".join(f"{k} {v * 1e3:.1f} ms" for k, v in split.items()))
     print(f"reduced Newton iterations: median {np.median([s.newton['iterations'] for s in good]):.0f}, "
