@@ -59,7 +59,7 @@ def main(argv=None) -> int:
             order = values[n % len(values):] + values[:n % len(values)]
             for v in order:
                 _, op = rom.operator(k, w, om)
-                _, q0 = rom.start_coordinates(op, k, w, om)
+                _, q0, _ = rom.start_coordinates(op, k, w, om)
                 t0 = time.perf_counter()
                 try:
                     q, info = reduced_newton(op, q0, atol=rom.meta["atol"], refresh=v)

@@ -117,6 +117,9 @@ class ReducedModel:
         self.V_loc = np.ascontiguousarray(self.V[self.local_global])
         self.arrays["Vp_vertices"] = np.ascontiguousarray(self.V[self.n_u:, self.r_u:])
         self.vm_cells_local = np.flatnonzero(self.sample_data["cell_vm"] > 0)
+        w = self.sample_data
+        self.term_weights = {"cells": w["cell_weight"], "film": w["film_weight"], "contact": w["contact_weight"]}
+        self._bases = None  # the element bases of reduced_operator, gathered on first use
         # one evaluation now, so the kernels' compiled code is loaded before any timed solve
         _, op = self.operator(a["train_kappa"][0], a["train_width"][0], a["train_speed"][0])
         op.evaluate(a["train_q"][0])
@@ -147,15 +150,19 @@ class ReducedModel:
         _check("width", float(width), WIDTH_RANGE[0], WIDTH_RANGE[1], low_open=False, unit="m")
         _check("speed", float(speed), 0.0, None, unit="rad/s")
 
-    def operator(self, kappa, width, speed, hyper: bool = True):
+    def operator(self, kappa, width, speed):
         """(SampledBearing, ReducedOperator) at one parameter point."""
         mat = self.material.replace(kappa=float(kappa))
         geo = BearingGeometry(width=float(width), speed=float(speed), interference=self.interference)
         sb = SampledBearing(self.sample_data, mat, geo, self.options, float(width))
-        w = self.sample_data
-        op = ReducedOperator(sb, self.V_loc, {"cells": w["cell_weight"], "film": w["film_weight"],
-                                              "contact": w["contact_weight"]}, r_u=self.r_u)
-        return sb, op
+        return sb, self.reduced_operator(sb)
+
+    def reduced_operator(self, sb) -> ReducedOperator:
+        """This model's ReducedOperator on a SampledBearing of its sample (any width; the element
+        bases are gathered once per model)."""
+        op = ReducedOperator(sb, self.V_loc, self.term_weights, r_u=self.r_u, bases=self._bases)
+        self._bases = op.bases
+        return op
 
     def nearest(self, kappa, width, speed) -> int:
         z = scaled_parameters([kappa], [width], [speed], self.bounds)[0]
@@ -170,18 +177,19 @@ class ReducedModel:
         return (w[:, None] * self.arrays["train_q"][near]).sum(axis=0) / w.sum()
 
     def start_coordinates(self, op, kappa, width, speed, start=None):
-        """(training position i0, q0): Newton's start.  ``start`` given: that sample's coordinates;
-        else the nearest sample's, or the inverse-distance blend of the nearest states
-        (``blended_start``) when its reduced residual under ``op`` is smaller."""
+        """(training position i0, q0, r^(q0) or None): Newton's start.  ``start`` given: that
+        sample's coordinates; else the nearest sample's, or the inverse-distance blend of the
+        nearest states (``blended_start``) when its reduced residual under ``op`` is smaller."""
         i0 = self.nearest(kappa, width, speed) if start is None else int(start)
         q0 = self.arrays["train_q"][i0]
-        if start is None:
-            qb = self.blended_start(kappa, width, speed)
-            r0 = np.linalg.norm(op.evaluate(q0, want_matrix=False)[0])
-            rb = np.linalg.norm(op.evaluate(qb, want_matrix=False)[0])
-            if np.isfinite(rb) and rb < r0:
-                q0 = qb
-        return i0, q0
+        if start is not None:
+            return i0, q0, None
+        qb = self.blended_start(kappa, width, speed)
+        r0 = op.evaluate(q0, want_matrix=False)[0]
+        rb = op.evaluate(qb, want_matrix=False)[0]
+        if np.isfinite(np.linalg.norm(rb)) and np.linalg.norm(rb) < np.linalg.norm(r0):
+            return i0, qb, rb
+        return i0, q0, r0
 
     def indicator(self, sb, x_loc) -> float:
         """Norm of the full model's residual on the indicator DOFs (their element patches are
@@ -227,9 +235,7 @@ class ReducedModel:
         (docs/rom.md, section 7); the QoIs of that one-step state do not (the contact penalty
         amplifies its gap error)."""
         h = self.half_model()
-        w = self.sample_data
-        op = ReducedOperator(sb, h.V_loc, {"cells": w["cell_weight"], "film": w["film_weight"],
-                                           "contact": w["contact_weight"]}, r_u=h.r_u)
+        op = h.reduced_operator(sb)
         cols = self._half_columns()
         qh = q[cols]
         if lagged_tangent is None:
@@ -274,14 +280,14 @@ class ReducedModel:
         self._check_point(kappa, width, speed)
         t0 = time.perf_counter()
         sb, op = self.operator(kappa, width, speed)
-        i0, q0 = self.start_coordinates(op, kappa, width, speed, start)
+        i0, q0, r0 = self.start_coordinates(op, kappa, width, speed, start)
         label = f"reduced solve kappa={kappa:.3e} m^2 width={width:.4g} m speed={speed:.4g} rad/s"
         steps = 1
         try:
-            q, info = reduced_newton(op, q0, atol=self.meta["atol"], label=label)
+            q, info = reduced_newton(op, q0, atol=self.meta["atol"], label=label, r0=r0)
         except ConvergenceError as exc:
             try:  # the lagged cells tangent can lead where Newton stalls: plain Newton from q0
-                q, info = reduced_newton(op, q0, atol=self.meta["atol"], label=label, refresh=0.0)
+                q, info = reduced_newton(op, q0, atol=self.meta["atol"], label=label, refresh=0.0, r0=r0)
             except ConvergenceError:
                 q, info, steps = self._continuation(op, sb, i0, kappa, width, speed, label, exc)
         t1 = time.perf_counter()

@@ -28,24 +28,28 @@ class ReducedOperator:
     N_U_LOCAL = {"cells": 30, "film": 18, "contact": 18}
     lagged_terms = ("cells",)  # the term whose tangent reduced Newton may keep (rom.solve)
 
-    def __init__(self, sampled, V_loc: np.ndarray, weights: dict, r_u: int | None = None):
+    def __init__(self, sampled, V_loc: np.ndarray, weights: dict, r_u: int | None = None, bases=None):
+        """``bases``: the ``bases`` of an operator with the same V_loc, weights and sample (they
+        do not depend on the width or the coefficients), instead of gathering them again."""
         self.sampled = sampled
         self.V = np.ascontiguousarray(V_loc)
         self.r = V_loc.shape[1]
         self.r_u = r_u
         self.weights = {k: np.asarray(w, float) for k, w in weights.items()}
-        self.Ve = {}
-        self.active = {}
-        for name, w in self.weights.items():
-            act = np.flatnonzero(w != 0.0)
-            self.active[name] = act
-            dofs = sampled.local_dofs(name)[act]
-            if r_u is None:
-                self.Ve[name] = np.ascontiguousarray(self.V[dofs])  # (n_act, n_loc, r)
-            else:
-                m = self.N_U_LOCAL[name]
-                self.Ve[name] = (np.ascontiguousarray(self.V[dofs[:, :m], :r_u]),
-                                 np.ascontiguousarray(self.V[dofs[:, m:], r_u:]))
+        if bases is None:
+            bases = ({}, {})
+            for name, w in self.weights.items():
+                act = np.flatnonzero(w != 0.0)
+                bases[0][name] = act
+                dofs = sampled.local_dofs(name)[act]
+                if r_u is None:
+                    bases[1][name] = np.ascontiguousarray(self.V[dofs])  # (n_act, n_loc, r)
+                else:
+                    m = self.N_U_LOCAL[name]
+                    bases[1][name] = (np.ascontiguousarray(self.V[dofs[:, :m], :r_u]),
+                                      np.ascontiguousarray(self.V[dofs[:, m:], r_u:]))
+        self.bases = bases
+        self.active, self.Ve = bases  # active element positions; element bases V_e per term
         self.timing = {"kernels": 0.0, "projection": 0.0}
 
     def state(self, q: np.ndarray) -> np.ndarray:
@@ -61,9 +65,9 @@ class ReducedOperator:
 
     def evaluate(self, q: np.ndarray, want_matrix: bool = True):
         """(r^, K^ or None) at the reduced coordinates q."""
-        parts = self.evaluate_terms(q, list(self.weights), want_matrix)
-        r = sum(p[0] for p in parts.values()) if parts else np.zeros(self.r)
-        K = (sum(p[1] for p in parts.values()) if parts else np.zeros((self.r, self.r))) if want_matrix else None
+        parts = self.evaluate_terms(q, list(self.weights), want_matrix).values()
+        r = sum((p[0] for p in parts), np.zeros(self.r))
+        K = sum((p[1] for p in parts), np.zeros((self.r, self.r))) if want_matrix else None
         return r, K
 
     def evaluate_terms(self, q: np.ndarray, names, want_matrix: bool = True) -> dict:

@@ -8,14 +8,14 @@ orthonormal V, ||V^T r|| <= ||r||).
 
 Lagged bulk tangent.  The reduced tangent is the sum of the terms' tangents,
 K^ = K^_cells + K^_film + K^_contact.  The cells' part costs ~85 % of a tangent (~1000 cells
-against 100 + 100 facets on `coarse`) and changes slowly (neo-Hookean solid, Darcy flow); the film and
-the exponential contact penalty are where the nonlinearity is, and they are cheap.  So the
-surface terms' tangents are evaluated at every iterate, and the cells' (``operator.lagged_terms``)
-only when the last step left ||r^|| above ``refresh`` times its previous value or when a line
-search along the lagged tangent found no decrease (``refresh`` = 0: plain Newton); the fixed point is the same (the
-residual is always exact).  Measured on the 32 coarse test points (``bench/rom_newton.py``):
-median Newton 0.72 s -> 0.23 s with ``refresh`` = 0.9 (1 full + 10 surface tangents), the same
-roots to 3e-9.
+against 100 + 100 facets on `coarse`) and changes slowly (neo-Hookean solid, Darcy flow); the
+film and the exponential contact penalty are where the nonlinearity is, and they are cheap.  So
+the surface terms' tangents are evaluated at every iterate, and the cells'
+(``operator.lagged_terms``) only when the last step left ||r^|| above ``refresh`` times its
+previous value or when a line search along the lagged tangent found no decrease (``refresh`` =
+0: plain Newton); the fixed point is the same (the residual is always exact).  Measured on the
+32 coarse test points (``bench/rom_newton.py``): median Newton 0.72 s -> 0.23 s with
+``refresh`` = 0.9 (1 full + 10 surface tangents), the same roots to 3e-9.
 """
 
 from __future__ import annotations
@@ -28,19 +28,19 @@ from ..fom.newton import ConvergenceError
 
 
 def reduced_newton(operator, q0: np.ndarray, atol: float = 1e-9, xtol: float = 1e-10, max_iter: int = 60,
-                   max_halvings: int = 12, label: str = "", refresh: float = 0.9):
-    """Solve r^(q) = 0 from q0.  ``operator``: ``evaluate(q, want_matrix)`` -> (r^, K^) and
-    ``evaluate_terms(q, names)`` -> {name: (r^_name, K^_name)}, with ``lagged_terms`` (names
-    whose tangent may be kept from an earlier iterate; () = plain Newton).  Returns (q, info)
-    with info = {"iterations" (linear solves), "tangents" (of all terms), "surface_tangents"
-    (of the other terms only), "history", "solve_seconds", "lagged_tangent" (the lagged terms'
-    last tangent, or None)}; raises ``ConvergenceError``
-    naming ``label`` and the residual history."""
+                   max_halvings: int = 12, label: str = "", refresh: float = 0.9, r0=None):
+    """Solve r^(q) = 0 from q0 (``r0``: r^(q0), if already known).  ``operator``:
+    ``evaluate(q, want_matrix)`` -> (r^, K^) and ``evaluate_terms(q, names)`` ->
+    {name: (r^_name, K^_name)}, with ``lagged_terms`` (names whose tangent may be kept from an
+    earlier iterate; () = plain Newton).  Returns (q, info) with info = {"iterations" (linear
+    solves), "tangents" (of all terms), "surface_tangents" (of the other terms only), "history",
+    "solve_seconds", "lagged_tangent" (the lagged terms' last tangent, or None)}; raises
+    ``ConvergenceError`` naming ``label`` and the residual history."""
     lagged = tuple(getattr(operator, "lagged_terms", ()))
     names = list(operator.weights)
     fresh = [n for n in names if n not in lagged]
     q = np.array(q0, float)
-    r, _ = operator.evaluate(q, want_matrix=False)
+    r = operator.evaluate(q, want_matrix=False)[0] if r0 is None else np.asarray(r0, float)
     hist = [float(np.linalg.norm(r))]
     K_lag = None  # sum of the lagged terms' tangents, at an earlier (or this) iterate
     t_solve = 0.0
