@@ -50,13 +50,20 @@ def errors(model, test, idx):
     return out
 
 
-def samples_needed(ns, es, target):
-    """n at which the power law fitted to (ns, es) reaches ``target`` (None if it does not fall)."""
+def power_law(ns, es, target):
+    """(b, n): the exponent of e = a·n^b fitted to (ns, es), and the n at which it reaches
+    ``target`` (None if it does not fall, b ≥ 0)."""
     b, log_a = np.polyfit(np.log(ns), np.log(es), 1)
-    if b >= 0:
-        return None
-    return float(np.exp((np.log(target) - log_a) / b))
+    return b, (None if b >= 0 else float(np.exp((np.log(target) - log_a) / b)))
 
+
+def fitted_row(name, data, test, idx):
+    """(name, converged training samples, fit time [s], errors) of ``Surrogate()`` fitted on ``data``."""
+    t0 = time.perf_counter()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        model = Surrogate().fit(data)
+    return name, len(converged(data)), time.perf_counter() - t0, errors(model, test, idx)
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -70,22 +77,10 @@ def main(argv=None):
     train, test = open_dataset(args.train), open_dataset(args.test)
     idx = converged(test)
     sizes = [int(s) for s in args.sizes.split(",")]
-    rows = []
-    for n in sizes:
-        sub = train.isel(sample=slice(0, n))
-        t0 = time.perf_counter()
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            model = Surrogate().fit(sub)
-        rows.append((f"Sobol' first {n}", len(converged(sub)), time.perf_counter() - t0, errors(model, test, idx)))
+    rows = [fitted_row(f"Sobol' first {n}", train.isel(sample=slice(0, n)), test, idx) for n in sizes]
     if args.extra:
         data = merge([train.isel(sample=slice(0, sizes[-1])), *(open_dataset(p) for p in args.extra)])
-        t0 = time.perf_counter()
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            model = Surrogate().fit(data)
-        rows.append((f"+ {len(args.extra)} extra set(s)", len(converged(data)), time.perf_counter() - t0,
-                     errors(model, test, idx)))
+        rows.append(fitted_row(f"+ {len(args.extra)} extra set(s)", data, test, idx))
 
     print(f"# test set {os.path.basename(args.test)}: {len(idx)} converged samples; "
           "median / max error (relative; fractions absolute)")
@@ -106,13 +101,12 @@ def main(argv=None):
     print("|---|---|---|")
     for q, (t_med, _) in TARGETS.items():
         es = np.array([e[q][0] for _, e in fit_rows])
-        b = np.polyfit(np.log(ns), np.log(es), 1)[0]
+        b, n = power_law(ns, es, t_med or 1.0)
         if t_med is None:
             need = "(no median target)"
         elif es[-1] <= t_med:
             need = "met"
         else:
-            n = samples_needed(ns, es, t_med)
             need = "—" if n is None else f"{n:.0f}"
         print(f"| {q} | {b:.2f} | {need} |")
 

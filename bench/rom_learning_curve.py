@@ -26,7 +26,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
-from learning_curve import samples_needed  # noqa: E402
+from learning_curve import power_law  # noqa: E402
 from rom import fields_of, qoi_errors, solve_all  # noqa: E402
 
 from porosurrogate.rom import train_rom  # noqa: E402
@@ -77,8 +77,7 @@ def main(argv=None):
     ns = np.array([r["snapshots"] for r in rows], float)
     for label, j in (("p (Galerkin)", "p"), ("p floor", "floor")):
         es = np.array([r[j][0] for r in rows])
-        b = np.polyfit(np.log(ns), np.log(es), 1)[0]
-        need = samples_needed(ns, es, P_MEDIAN_TARGET) if es[-1] > P_MEDIAN_TARGET else None
+        b, need = power_law(ns, es, P_MEDIAN_TARGET)
         verdict = "met" if es[-1] <= P_MEDIAN_TARGET else ("does not fall" if need is None else f"~{need:.0f} snapshots")
         print(f"{label}: median error ~ n^{b:.2f}; 1 % median: {verdict}")
 
