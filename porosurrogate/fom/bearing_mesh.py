@@ -67,10 +67,13 @@ BACKING_GROWTH = 1.6  # ratio of neighbouring r cells away from the backing surf
 # toward the lubricating surface (39 um there) and its zeta cells 20-fold toward the side wall: against fine at
 # kappa = 1e-15 every load is within 2.7 % (solid BS, the least converged; 3.5 % and 5.2 % for solid BS / solid
 # LS with ratios 12 and 40 at the same 100 773 DOFs), docs/theory.md, section Bearing
+# Every level ends at the outflow cut with a 0.25 deg target (first cell ~0.3 deg): with the 1 deg target of
+# sessions 5-13 (first cell 1.35 deg on coarse) the clamped, impermeable cut carried a sign-alternating vertex
+# pressure at low mobility that could exceed the contact's peak (docs/theory.md, "Grading in theta").
 LEVELS = {
-    "coarse": Level(0.2, 0.8, 0.6, 0.6, 1.0, 8.0, 6, 12.0, 5, 20.0, 0.05),
-    "default": Level(0.1, 0.4, 0.25, 0.4, 1.0, 8.0, 6, 30.0, 8, 20.0, 0.05),
-    "fine": Level(0.07, 0.3, 0.3, 0.3, 0.7, 5.0, 9, 30.0, 11, 60.0, 0.04),
+    "coarse": Level(0.2, 0.8, 0.6, 0.6, 0.25, 8.0, 6, 12.0, 5, 20.0, 0.05),
+    "default": Level(0.1, 0.4, 0.25, 0.4, 0.25, 8.0, 6, 30.0, 8, 20.0, 0.05),
+    "fine": Level(0.07, 0.3, 0.3, 0.3, 0.25, 5.0, 9, 30.0, 11, 60.0, 0.04),
 }
 
 
