@@ -65,6 +65,7 @@ def fitted_row(name, data, test, idx):
         model = Surrogate().fit(data)
     return name, len(converged(data)), time.perf_counter() - t0, errors(model, test, idx)
 
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--train", default=os.path.join(ROOT, "datasets", "bearing_train.nc"))
