@@ -259,7 +259,7 @@ def width_ratios_default():
 def test_width_trend_on_default(width_ratios_default):
     """Fig. 7d on `default`: both fluid/solid ratios rise with width (measured: BS 1.40, 2.11, 3.26;
     LS 6.58, 7.97, 8.71 for 1.75, 3.5, 7 mm, docs/theory.md).  On coarse the LS ratio is not
-    monotone (4.82, 5.51, 5.14): the coarse mesh resolves the BS trend only, so only that is
+    monotone (4.85, 5.52, 5.11): the coarse mesh resolves the BS trend only, so only that is
     asserted there."""
     assert np.all(np.diff(width_ratios_default[:, 0]) > 0), width_ratios_default
     assert np.all(np.diff(width_ratios_default[:, 1]) > 0), width_ratios_default
