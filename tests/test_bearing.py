@@ -240,7 +240,7 @@ def width_ratios():
 
 @pytest.mark.slow
 def test_width_trend_backing_surface(width_ratios):
-    """Fig. 7d: the BS fluid/solid ratio rises with width (measured on coarse: 1.83, 2.90, 4.82)."""
+    """Fig. 7d: the BS fluid/solid ratio rises with width (measured on coarse: 1.87, 2.94, 4.87)."""
     assert np.all(np.diff(width_ratios[:, 0]) > 0), width_ratios
 
 
