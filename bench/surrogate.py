@@ -5,7 +5,8 @@ plain baselines on the same test set, in one process.
 
 (default training data: the shipped coarse model's, ``bearing_train.nc`` and the two adaptive sets)
 
-Speed table: one single-point query (median of 200), a 100 x 100 map (median of 5), a fit on
+Speed table: one single-point query (median of 200; of the model fitted here and of the shipped
+multi-fidelity model that `query` answers from), a 100 x 100 map (median of 5), a fit on
 the training set (default settings), and `porosurrogate query` from the shell (median of 5
 wall times, with the time of `import numpy` in a fresh interpreter as the same-machine
 baseline).  Accuracy table: median / max relative error and 95 % coverage per QoI for
@@ -138,6 +139,8 @@ def main():
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         q1 = median_time(lambda: model.predict(1e-15, 3.5e-3, 1.0), 200)
+        shipped_mf = Surrogate.load(os.path.join(ROOT, "porosurrogate", "data", "bearing_gp_mf.nc"))
+        q_mf = median_time(lambda: shipped_mf.predict(1e-15, 3.5e-3, 1.0), 200)
     map_t = median_time(lambda: design_map(model, "kappa", "width", "fluid_load_fraction_bs", resolution=100), 5)
     exe = os.path.join(os.path.dirname(sys.executable), "porosurrogate")
     numpy_t = shell_time([sys.executable, "-c", "import numpy"])
@@ -146,6 +149,7 @@ def main():
     print(f"| {'measure':<44} | {'median':>10} | {'target':>8} |")
     print(f"|{'-' * 46}|{'-' * 12}|{'-' * 10}|")
     for name, t, target in (("one query, in process (all 12 QoIs)", q1, 2e-3),
+                            ("the same, shipped multi-fidelity model", q_mf, 2e-3),
                             ("100 x 100 map, in process (2 QoIs + flags)", map_t, 1.0),
                             ("fit on the training set (auto, 5 restarts)", fit_time, 60.0),
                             ("`porosurrogate query` from the shell", query_t, 1.5),

@@ -52,19 +52,14 @@ class _Uncertainty:
         post, self.kind, feat = surrogate.posteriors_[qoi], surrogate.transforms_[qoi], surrogate.features_[qoi]
         self.post = post
         self.X = tf.features(cand["kappa"], cand["width"], cand["speed"], surrogate.bounds_, feat)
-        self.mean, _ = post.predict(self.X)
         # covariance of the standardised latent observations given the training data:
         # C(a, b) = c k(a, b) + (σ²_n + ε) δ(a, b) − vₐ·v_b with v = L⁻¹ k(X_train, ·); a fictitious
         # observation has the training data's noise σ²_n + ε (ε the fit's jitter)
-        self.V = self._v(self.X)
-        self.var0 = post.constant + post.noise - np.einsum("ij,ij->i", self.V, self.V)
+        mean, self.V, self.var0 = post.standardised(self.X)
+        self.mean = post.z_mean + post.z_std * mean
         failed = surrogate.failed_inputs_
         self.fixed_X = tf.features(failed["kappa"], failed["width"], failed["speed"], surrogate.bounds_, feat)
-        self.fixed_V = self._v(self.fixed_X)
-
-    def _v(self, X: np.ndarray) -> np.ndarray:
-        p = self.post
-        return (p.constant * matern52(X, p.X, p.length_scale)) @ p._Linv.T
+        self.fixed_V = post.standardised(self.fixed_X)[1]
 
     def score(self, picks: list) -> np.ndarray:
         """Scores of the candidates after observations at the failed samples and at ``picks``."""

@@ -25,7 +25,7 @@ import numpy as np
 
 from ..params import ParameterError
 from . import transforms as tf
-from .posterior import JITTER, Posterior
+from .posterior import JITTER, Posterior, PosteriorStack
 
 # QoI -> preferred latent transform (falls back to identity where the training values forbid it)
 REGRESSED = {
@@ -42,6 +42,7 @@ LOADS = ("fluid_load_bs", "solid_load_bs", "fluid_load_ls", "solid_load_ls")
 DERIVED = {"fluid_solid_ratio_bs": "fluid_load_fraction_bs", "fluid_solid_ratio_ls": "fluid_load_fraction_ls"}
 PARAMETERS = ("kappa", "width", "speed")
 PARAMETER_UNITS = {"kappa": "m2", "width": "m", "speed": "rad/s"}
+POINT_BLOCK = 2048  # points per batched posterior evaluation: bounds the (QoI, point, sample) kernel arrays
 
 
 def fit_gp(X: np.ndarray, z: np.ndarray, restarts: int, seed: int):
@@ -206,9 +207,30 @@ class Surrogate:
         """{qoi: (m, s)} latent Gaussian per point, for the regressed QoIs ``qois`` (default all)."""
         self._check_fitted()
         k, w, s = _check_points(kappa, width, speed)
-        wanted = list(qois or REGRESSED)
+        wanted = tuple(qois or REGRESSED)
         X = {f: tf.features(k, w, s, self.bounds_, f) for f in {self.features_[q] for q in wanted}}
-        return {q: self.posteriors_[q].predict(X[self.features_[q]]) for q in wanted}
+        stack = self._stack(wanted)
+        means, stds = [], []
+        for start in range(0, k.size, POINT_BLOCK):
+            m, sd = stack.predict(np.stack([X[self.features_[q]][start:start + POINT_BLOCK] for q in wanted]))
+            means.append(m)
+            stds.append(sd)
+        m, sd = np.concatenate(means, axis=1), np.concatenate(stds, axis=1)
+        return {q: (m[i], sd[i]) for i, q in enumerate(wanted)}
+
+    def _stack(self, qois: tuple) -> PosteriorStack:
+        """The posteriors of ``qois`` stacked for one batched evaluation, built once per set of QoIs."""
+        return self._cached(qois, lambda: PosteriorStack([self.posteriors_[q] for q in qois]))
+
+    def _cached(self, key, build):
+        """``build()``, computed once per key for the fitted state: the cache is dropped whenever
+        ``posteriors_`` is replaced (by ``fit`` or ``load``)."""
+        cache = self.__dict__.get("_cache")
+        if cache is None or cache[0] is not self.posteriors_:
+            cache = self._cache = (self.posteriors_, {})
+        if key not in cache[1]:
+            cache[1][key] = build()
+        return cache[1][key]
 
     def predict(self, kappa, width, speed, qois=None) -> dict:
         """{qoi: {"mean", "median", "lower95", "upper95"}} arrays over the points (SI units).
@@ -260,11 +282,9 @@ class Surrogate:
             lo, hi = self.bounds_[name]
             for i in np.flatnonzero((a < lo * (1 - 1e-9)) | (a > hi * (1 + 1e-9))):
                 why[i].append(f"outside the training box in {name} [{lo:.4g}, {hi:.4g}] {PARAMETER_UNITS[name]}")
-        converged, failed = self._design_points()
-        if failed["kappa"].size:
+        ok, bad = self._cached("design features", self._design_features)
+        if bad.size:
             q = tf.features(k, w, s, self.bounds_, "log")
-            ok = tf.features(*(converged[p] for p in PARAMETERS), self.bounds_, "log")
-            bad = tf.features(*(failed[p] for p in PARAMETERS), self.bounds_, "log")
             d_ok = ((q[:, None, :] - ok[None]) ** 2).sum(-1).min(1)
             d_bad = ((q[:, None, :] - bad[None]) ** 2).sum(-1).min(1)
             for i in np.flatnonzero(d_bad < d_ok):
@@ -274,6 +294,11 @@ class Surrogate:
     def _design_points(self) -> tuple[dict, dict]:
         """Inputs of the converged and of the failed training samples."""
         return self.train_inputs_, self.failed_inputs_
+
+    def _design_features(self) -> tuple[np.ndarray, np.ndarray]:
+        """(log₁₀κ, w, log₁₀Ω) unit-cube features of the converged and of the failed training samples."""
+        return tuple(tf.features(*(points[p] for p in PARAMETERS), self.bounds_, "log")
+                     for points in self._design_points())
 
     def extrapolation(self, kappa, width, speed) -> np.ndarray:
         """Boolean per point: True where ``extrapolation_reasons`` gives a reason."""

@@ -12,6 +12,10 @@ regressor), the predictive latent Gaussian at x* is
 
 exactly scikit-learn's ``predict(return_std=True)`` (whose variance includes the white
 noise, i.e. the scatter of a new full-order solve about the smooth trend).
+
+``PosteriorStack`` evaluates several such GPs on the same training samples (one per QoI,
+each with its own features and hyperparameters) in one batched product, so a query of all
+QoIs costs a few numpy calls instead of a few per QoI.
 """
 
 from __future__ import annotations
@@ -27,9 +31,14 @@ JITTER = 1e-10  # ε: scikit-learn's ``alpha``, added to the diagonal of the sta
 def matern52(A: np.ndarray, B: np.ndarray, length_scale: np.ndarray) -> np.ndarray:
     """Matérn-5/2 correlation between the rows of A (n, d) and B (m, d)."""
     a, b = A / length_scale, B / length_scale
-    d2 = (a * a).sum(1)[:, None] + (b * b).sum(1)[None, :] - 2.0 * a @ b.T
-    d = np.sqrt(np.maximum(d2, 0.0))
-    return (1.0 + SQRT5 * d + (5.0 / 3.0) * d2.clip(0.0)) * np.exp(-SQRT5 * d)
+    return matern52_of_squared_distance((a * a).sum(1)[:, None] + (b * b).sum(1)[None, :] - 2.0 * a @ b.T)
+
+
+def matern52_of_squared_distance(d2: np.ndarray) -> np.ndarray:
+    """(1 + √5 d + 5d²/3) exp(−√5 d) of squared scaled distances d² (negative round-off clipped)."""
+    d2 = np.maximum(d2, 0.0)
+    d = np.sqrt(d2)
+    return (1.0 + SQRT5 * d + (5.0 / 3.0) * d2) * np.exp(-SQRT5 * d)
 
 
 @dataclass
@@ -58,12 +67,19 @@ class Posterior:
         self._Linv = np.linalg.solve(self.L, np.eye(len(self.L)))
 
     def predict(self, Xs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Latent predictive mean and standard deviation at the rows of Xs (m, d)."""
-        Ks = self.constant * matern52(Xs, self.X, self.length_scale)
-        mean = Ks @ self.alpha
-        v = Ks @ self._Linv.T
-        var = self.constant + self.noise - np.einsum("ij,ij->i", v, v)
-        return self.z_mean + self.z_std * mean, self.z_std * np.sqrt(np.maximum(var, 0.0))
+        """Latent predictive mean and standard deviation at the rows of Xs (m, d): the stack of
+        this one posterior, so that it and a ``PosteriorStack`` holding it agree bit for bit."""
+        m, s = self._alone().predict(np.asarray(Xs, float)[None])
+        return m[0], s[0]
+
+    def standardised(self, Xs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``PosteriorStack.standardised`` of this one posterior: k*ᵀα, v = L⁻¹k* (m, n) and c + σ²_n − ‖v‖²."""
+        return tuple(a[0] for a in self._alone().standardised(np.asarray(Xs, float)[None]))
+
+    def _alone(self) -> "PosteriorStack":
+        if "_stack" not in self.__dict__:
+            self._stack = PosteriorStack([self])
+        return self._stack
 
     def factor_error(self) -> float:
         """max |L Lᵀ − K(X, X) − σ²_n I| / (c + σ²_n): about 1e-10 for a consistent state (edited-file check)."""
@@ -71,3 +87,41 @@ class Posterior:
         LLt = self.L @ self.L.T
         np.fill_diagonal(K, K.diagonal() + self.noise)
         return float(np.abs(LLt - K).max() / (self.constant + self.noise))
+
+
+class PosteriorStack:
+    """Q posteriors over the same n training samples, evaluated together.
+
+    Arrays: X (Q, n, d) training features per GP, c, σ²_n, z̄, z_s (Q,), ℓ (Q, d), α (Q, n),
+    L⁻¹ (Q, n, n); ``predict`` takes the query features per GP, (Q, m, d), and returns the
+    latent means and standard deviations (Q, m), equal to ``Posterior.predict`` of each
+    member to round-off.
+    """
+
+    def __init__(self, members: list[Posterior]):
+        sizes = {p.X.shape for p in members}
+        if len(sizes) != 1:
+            raise ValueError(f"stacked posteriors need one training-set shape, got {sorted(sizes)}")
+        self.length_scale = np.stack([p.length_scale for p in members])[:, None, :]
+        self.Xs_scaled = np.stack([p.X for p in members]) / self.length_scale
+        self.X_sq = (self.Xs_scaled ** 2).sum(-1)[:, None, :]
+        self.constant = np.array([p.constant for p in members])[:, None]
+        self.noise = np.array([p.noise for p in members])[:, None]
+        self.z_mean = np.array([p.z_mean for p in members])[:, None]
+        self.z_std = np.array([p.z_std for p in members])[:, None]
+        self.alpha = np.stack([p.alpha for p in members])[:, :, None]
+        self.LinvT = np.stack([p._Linv.T for p in members])
+
+    def standardised(self, Xs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """At the query features Xs (Q, m, d), in standardised latent units: the means k*ᵀα (Q, m),
+        v = L⁻¹k* (Q, m, n) and the variances c + σ²_n − ‖v‖² (Q, m)."""
+        a = Xs / self.length_scale
+        Ks = self.constant[:, :, None] * matern52_of_squared_distance(
+            (a * a).sum(-1)[:, :, None] + self.X_sq - 2.0 * a @ self.Xs_scaled.transpose(0, 2, 1))
+        v = Ks @ self.LinvT
+        return (Ks @ self.alpha)[:, :, 0], v, self.constant + self.noise - (v * v).sum(-1)
+
+    def predict(self, Xs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Latent means and standard deviations (Q, m) at the query features Xs (Q, m, d)."""
+        mean, _, var = self.standardised(Xs)
+        return self.z_mean + self.z_std * mean, self.z_std * np.sqrt(np.maximum(var, 0.0))
