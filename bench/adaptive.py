@@ -1,14 +1,15 @@
 """Adaptive sampling against more Sobol' points, both arms from the same 32 coarse samples.
 
     python bench/adaptive.py [--train datasets/bearing_train.nc] [--test datasets/bearing_test.nc]
-                             [--n 32] [--batch 8] [--workers 2] [--run-dir /tmp/adaptive.run]
+                             [--n 32] [--batch 8] [--criterion width|ivr] [--workers 2]
+                             [--run-dir /tmp/adaptive.run]
 
 - base: a surrogate (shipped settings) on the first 32 samples of the training set (the
   first 32 points of its scrambled Sobol' sequence);
 - sobol: + the next 32 Sobol' points (training samples 32–63, solved by the same FOM
   revision as this code: the script checks the dataset's ``fom_source_sha256``);
 - adaptive: + 32 points chosen by ``porosurrogate generate --adaptive`` (``snapshots.adaptive``)
-  for ``fluid_load_fraction_bs``, solved now, each from the nearest converged state of the
+  for ``fluid_load_fraction_bs`` by ``--criterion``, solved now, each from the nearest converged state of the
   base samples or of the points solved before it.
 
 Prints per arm the test-set error of every key QoI (``porosurrogate validate``'s path) and
@@ -32,6 +33,7 @@ from porosurrogate.snapshots import store  # noqa: E402
 from porosurrogate.snapshots.adaptive import run_adaptive  # noqa: E402
 from porosurrogate.snapshots.models import make_model  # noqa: E402
 from porosurrogate.surrogate import Surrogate  # noqa: E402
+from porosurrogate.surrogate.acquisition import CRITERIA  # noqa: E402
 from porosurrogate.surrogate.gp import merge  # noqa: E402
 from porosurrogate.validate import validate  # noqa: E402
 
@@ -47,6 +49,7 @@ def main(argv=None) -> int:
     ap.add_argument("--n", type=int, default=32, help="points each arm adds (default 32)")
     ap.add_argument("--batch", type=int, default=8)
     ap.add_argument("--qoi", default="fluid_load_fraction_bs")
+    ap.add_argument("--criterion", choices=CRITERIA, default="width")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--sample-timeout", type=float, default=600.0)
     ap.add_argument("--run-dir", default="/tmp/adaptive.run")
@@ -67,7 +70,7 @@ def main(argv=None) -> int:
     more, adaptive_model, log = run_adaptive(base_model, model, args.n, os.path.join(args.run_dir, "adaptive.nc"),
                                              qoi=args.qoi, batch=args.batch, seed_datasets=[base],
                                              run_dir=args.run_dir, resume=args.resume, workers=args.workers,
-                                             sample_timeout=args.sample_timeout)
+                                             sample_timeout=args.sample_timeout, criterion=args.criterion)
     adaptive_time = time.perf_counter() - t0
     arms = {"base": base_model, "sobol": Surrogate().fit(sobol), "adaptive": adaptive_model}
     n_ok = {"base": int((base["status"] == 0).sum()), "sobol": int((sobol["status"] == 0).sum()),
@@ -76,7 +79,7 @@ def main(argv=None) -> int:
 
     print(f"# bench/adaptive.py: base = first {args.base} training samples, each arm adds {args.n}; "
           f"test set {os.path.basename(args.test)} ({results['base']['n_test']} converged)")
-    print(f"# adaptive: {args.qoi}, batches of {args.batch}, {args.workers} workers, {adaptive_time:.0f} s "
+    print(f"# adaptive: {args.qoi}, criterion {args.criterion}, batches of {args.batch}, {args.workers} workers, {adaptive_time:.0f} s "
           f"(solves + refits); base fit {fit_time:.1f} s")
     print(f"# converged training samples: " + ", ".join(f"{k} {v}" for k, v in n_ok.items()))
     print()

@@ -16,6 +16,7 @@ HELP = "run a snapshot campaign of full-order solves over (kappa, width, speed) 
 def add_arguments(p):
     from ..snapshots.design import KINDS
     from ..snapshots.models import MODELS
+    from ..surrogate.acquisition import CRITERIA
 
     p.add_argument("--design", choices=KINDS,
                    help="sobol / lhs (scipy.stats.qmc, seedable), grid (full tensor grid), file (--points CSV); "
@@ -38,6 +39,9 @@ def add_arguments(p):
     p.add_argument("--qoi", nargs="+", default=["fluid_load_fraction_bs"], metavar="NAME",
                    help="with --adaptive: the QoI(s) whose uncertainty chooses the points (default "
                         "fluid_load_fraction_bs; several: each QoI's interval width normalised and summed)")
+    p.add_argument("--criterion", choices=CRITERIA, default="width",
+                   help="with --adaptive: width = largest 95 %% interval width, ivr = largest reduction of the "
+                        "integrated variance over the design box (default width; docs/surrogate.md)")
     p.add_argument("--batch", type=int, default=8,
                    help="with --adaptive: points proposed and solved at once, then the model is refitted "
                         "(default 8)")
@@ -130,12 +134,14 @@ def _run_adaptive(args, run_dir: str) -> int:
     model = make_model("bearing", mesh=args.mesh, solver=args.solver)
     seeds = [open_dataset(p) for p in args.seed_from]
     ds, _, log = run_adaptive(surrogate, model, n, args.out, qoi=args.qoi, batch=args.batch, seed_datasets=seeds,
+                              criterion=args.criterion,
                               run_dir=run_dir, resume=args.resume, workers=args.workers,
                               sample_timeout=args.sample_timeout, fields=args.fields, progress=not args.quiet,
                               interference=float(args.interference))
     info = summary(ds, args.out)
     if args.json:
-        write_json(args.json, {"adaptive": {"model": args.model, "qoi": args.qoi, "batch": args.batch,
+        write_json(args.json, {"adaptive": {"model": args.model, "qoi": args.qoi, "criterion": args.criterion,
+                                            "batch": args.batch,
                                             "batches": log}, "dataset": info})
     report(args, f"{args.out}: {info['ok']} of {info['samples']} adaptive samples ok, {info['failed']} failed; "
                  f"run folder {run_dir}")

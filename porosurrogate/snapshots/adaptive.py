@@ -2,8 +2,9 @@
 
 Loop, ``n`` full-order solves in batches of ``batch``:
 
-1. propose the batch of largest 95 % interval width of one QoI
-   (``surrogate.acquisition.propose``: greedy, spread out by conditioning on each pick);
+1. propose a batch by the uncertainty of one QoI or several (``surrogate.acquisition.propose``,
+   criterion ``width``: largest 95 % interval width, or ``ivr``: largest reduction of the
+   integrated variance; greedy, spread out by conditioning on each pick);
 2. solve it with the campaign runner (``campaign.run_campaign``, one chain per point),
    each point started from the state of the nearest converged sample (unit cube of
    log₁₀κ, w, log₁₀Ω) among the seed datasets' samples (which need fields) and the
@@ -104,11 +105,11 @@ def concat_datasets(parts: list, attrs: dict):
 def run_adaptive(surrogate, model, n: int, out: str, *, qoi="fluid_load_fraction_bs", batch: int = 8,
                  seed_datasets=(), run_dir: str | None = None, resume: bool = False, workers: int = 1,
                  sample_timeout: float | None = None, fields: bool = True, progress: bool = True,
-                 n_candidates: int = 2048, interference: float = 0.1e-3):
+                 n_candidates: int = 2048, interference: float = 0.1e-3, criterion: str = "width"):
     """Run ``n`` adaptive full-order solves (module docstring); returns (dataset, refitted surrogate, log).
 
     ``surrogate``: a fitted single-fidelity ``Surrogate`` of ``model``'s mesh level and FOM
-    source; ``qoi``: a QoI name or a list (``acquisition.propose``); ``seed_datasets``: campaign datasets with fields whose states start the solves;
+    source; ``qoi``: a QoI name or a list, ``criterion``: "width" or "ivr" (``acquisition.propose``); ``seed_datasets``: campaign datasets with fields whose states start the solves;
     ``log``: per batch the proposed points, their scores and the outcome."""
     from ..surrogate import Surrogate
     from ..surrogate.acquisition import propose
@@ -144,7 +145,7 @@ def run_adaptive(surrogate, model, n: int, out: str, *, qoi="fluid_load_fraction
     done = 0
     for b in range((int(n) + int(batch) - 1) // int(batch)):
         size = min(int(batch), int(n) - done)
-        pts = propose(current, qoi, size, n_candidates=n_candidates, seed=b)
+        pts = propose(current, qoi, size, n_candidates=n_candidates, seed=b, criterion=criterion)
         design = Design(pts["kappa"], pts["width"], pts["speed"], kind="file", bounds=dict(surrogate.bounds_),
                         interference=interference)
         seeds = {}
@@ -155,7 +156,7 @@ def run_adaptive(surrogate, model, n: int, out: str, *, qoi="fluid_load_fraction
         bdir = os.path.join(run_dir, f"batch-{b:02d}")
         again = resume and os.path.exists(os.path.join(bdir, store.CAMPAIGN_FILE))
         if progress:
-            print(f"adaptive batch {b + 1}: {size} points of largest {label} uncertainty", file=sys.stderr)
+            print(f"adaptive batch {b + 1}: {size} points by {label} uncertainty ({criterion})", file=sys.stderr)
         campaign.run_campaign(design, model, bdir, executor="pool" if workers > 1 else "serial", workers=workers,
                               fields=fields, resume=again, chain_length=1, progress=progress,
                               sample_timeout=sample_timeout, seeds=seeds)
@@ -170,7 +171,7 @@ def run_adaptive(surrogate, model, n: int, out: str, *, qoi="fluid_load_fraction
         log.append({"batch": b, "points": [{**design.point(i), "score": float(pts["score"][i]),
                                             "status": int(status[i])} for i in range(size)]})
         current = Surrogate(**settings).fit(merge([base] + parts))
-    attrs = {"design_kind": "adaptive", "design_seed": "none", "adaptive_qoi": label,
+    attrs = {"design_kind": "adaptive", "design_seed": "none", "adaptive_qoi": label, "adaptive_criterion": criterion,
              "adaptive_batch": np.int32(batch)}
     for p in PARAMETERS:
         attrs[f"bounds_{p}"] = np.array(surrogate.bounds_[p], float)

@@ -1,7 +1,9 @@
-"""Where to solve next: a batch of design points of largest predictive uncertainty.
+"""Where to solve next: a batch of design points chosen by the surrogate's uncertainty.
 
-For one QoI q of a fitted ``Surrogate``, the score of a candidate point x is the width of
-its 95 % interval in output units,
+Two criteria (``propose(..., criterion=...)``).
+
+``"width"`` (maximum variance).  For one QoI q of a fitted ``Surrogate``, the score of a
+candidate point x is the width of its 95 % interval in output units,
 
     W(x) = T⁻¹(m(x) + 1.96 s(x)) − T⁻¹(m(x) − 1.96 s(x)),
 
@@ -14,6 +16,20 @@ lowers the score around the pick and spreads the batch out.  Failed training sam
 conditioned on the same way first, so that points next to a known failure are not
 proposed again.  Candidates: a scrambled Sobol' set in the design box plus its 27
 corner, edge and face-centre points {0, ½, 1}³ (the variance is largest on the boundary).
+
+``"ivr"`` (integrated variance reduction, Cohn's active learning; emukit's
+``IntegratedVarianceReduction``).  With C the posterior covariance of the standardised
+latent function over the candidates (the failed samples and earlier picks conditioned on),
+σ²_n + ε the observation noise and g_i the delta-method weight that turns latent variance
+into output variance at candidate i (1 for T = log, i.e. relative variance; f(1 − f) with
+f = T⁻¹(m) for the logit; 1 for the identity), the score of candidate c is the fraction of
+the integrated output variance over the Sobol' candidates that observing c removes,
+
+    R(c) = Σᵢ gᵢ² C(i, c)² / (C(c, c) + σ²_n + ε)  /  Σᵢ gᵢ² C(i, i).
+
+Each pick updates C by the rank-one conditioning C ← C − C(·, c) C(c, ·) / (C(c, c) + σ²_n + ε).
+The integral is over the Sobol' candidates only (uniform in the unit cube), so the boundary
+counts by its volume, not by the size of its variance.
 """
 
 from __future__ import annotations
@@ -74,8 +90,48 @@ class _Uncertainty:
         return score(self.kind, self.mean, p.z_std * np.sqrt(np.maximum(var, 0.0)))
 
 
-def propose(surrogate, qoi, batch: int, n_candidates: int = 2048, seed: int = 0) -> dict:
-    """A batch of ``batch`` design points for ``qoi`` (a QoI name or a list of them; module docstring).
+class _IntegratedVariance:
+    """The integrated-variance-reduction score of one QoI over the candidates (module docstring)."""
+
+    def __init__(self, surrogate, qoi: str, cand: dict, n_integration: int):
+        post, kind, feat = surrogate.posteriors_[qoi], surrogate.transforms_[qoi], surrogate.features_[qoi]
+        failed = surrogate.failed_inputs_
+        X = np.vstack([tf.features(cand["kappa"], cand["width"], cand["speed"], surrogate.bounds_, feat),
+                       tf.features(failed["kappa"], failed["width"], failed["speed"], surrogate.bounds_, feat)])
+        mean, V, _ = post.standardised(X)
+        self.n = len(cand["kappa"])
+        self.noise = post.noise + JITTER
+        self.C = post.constant * matern52(X, X, post.length_scale) - V @ V.T
+        g = np.ones(self.n)
+        if kind == "logit":
+            f = tf.inverse(kind, post.z_mean + post.z_std * mean[:self.n])
+            g = f * (1.0 - f)
+        self.g2 = np.zeros(len(X))
+        self.g2[:n_integration] = g[:n_integration] ** 2
+        self.total = float(self.g2 @ self.C.diagonal())
+        self.applied = 0
+        for j in range(self.n, len(X)):
+            self._condition(j)
+
+    def _condition(self, j: int):
+        c = self.C[:, j].copy()
+        self.C -= np.outer(c, c) / (c[j] + self.noise)
+
+    def score(self, picks: list) -> np.ndarray:
+        """R of every candidate after conditioning on the failed samples and on ``picks``."""
+        for j in picks[self.applied:]:
+            self._condition(j)
+        self.applied = len(picks)
+        C = self.C[:, :self.n]
+        return (self.g2 @ (C * C)) / (np.maximum(C.diagonal()[:self.n], 0.0) + self.noise) / self.total
+
+
+CRITERIA = ("width", "ivr")
+
+
+def propose(surrogate, qoi, batch: int, n_candidates: int = 2048, seed: int = 0, criterion: str = "width") -> dict:
+    """A batch of ``batch`` design points for ``qoi`` (a QoI name or a list of them) by ``criterion``
+    (``"width"`` or ``"ivr"``; module docstring).
 
     Several QoIs: the score is the sum of each QoI's score divided by its largest value over
     the candidates before the batch (each QoI counts alike).  Derived QoIs (fluid/solid
@@ -85,12 +141,18 @@ def propose(surrogate, qoi, batch: int, n_candidates: int = 2048, seed: int = 0)
 
     if int(batch) != batch or batch < 1:
         raise ParameterError(f"batch = {batch} is out of range: allowed integers >= 1")
+    if criterion not in CRITERIA:
+        raise ParameterError(f"criterion {criterion!r}: expected one of {', '.join(CRITERIA)}")
     names = [qoi] if isinstance(qoi, str) else list(qoi)
     for q in names:
         if DERIVED.get(q, q) not in surrogate.posteriors_:
             raise ParameterError(f"unknown QoI {q!r}: expected one of {', '.join(surrogate.qoi_names)}")
     cand = candidates(surrogate.bounds_, n_candidates, seed)
-    terms = [_Uncertainty(surrogate, b, cand) for b in dict.fromkeys(DERIVED.get(q, q) for q in names)]
+    regressed = dict.fromkeys(DERIVED.get(q, q) for q in names)
+    if criterion == "width":
+        terms = [_Uncertainty(surrogate, b, cand) for b in regressed]
+    else:
+        terms = [_IntegratedVariance(surrogate, b, cand, int(n_candidates)) for b in regressed]
     norms = [1.0] * len(terms) if len(terms) == 1 else [float(t.score([]).max()) or 1.0 for t in terms]
     picks, scores = [], []
     for _ in range(int(batch)):
