@@ -78,6 +78,51 @@ def test_batch_is_spread_and_scores_fall(clean):
     assert d[np.triu_indices(6, 1)].min() > 0.1  # no two picks on top of each other
 
 
+@pytest.mark.parametrize("q", ["peak_pressure", "fluid_load_fraction_bs"])
+def test_ivr_picks_the_largest_drop_of_the_integrated_output_variance(small, q):
+    """The first two ivr picks against a brute-force count: for every candidate, refactor the GP
+    with fictitious observations at the failed sample, the earlier picks and the candidate (same
+    hyperparameters), and integrate the drop of the delta-method output variance over the
+    Sobol' candidates."""
+    from porosurrogate.surrogate.posterior import JITTER, matern52
+
+    n = 96
+    c = candidates(small.bounds_, n)
+    post, kind = small.posteriors_[q], small.transforms_[q]
+    X = tf.features(c["kappa"], c["width"], c["speed"], small.bounds_, small.features_[q])
+    failed = tf.features(*(small.failed_inputs_[p] for p in ("kappa", "width", "speed")), small.bounds_,
+                         small.features_[q])
+    assert len(failed) == 1
+    m, _ = post.predict(X)
+    g2 = np.ones(len(X)) if kind == "log" else (tf.inverse(kind, m) * (1 - tf.inverse(kind, m))) ** 2
+    g2[n:] = 0.0  # the 27 lattice points are candidates, not integration points
+
+    def variances(observed, with_failed=True):
+        X2 = np.vstack([post.X, failed, X[observed]]) if with_failed else post.X
+        K2 = post.constant * matern52(X2, X2, post.length_scale) + (post.noise + JITTER) * np.eye(len(X2))
+        k2 = post.constant * matern52(X, X2, post.length_scale)
+        return post.constant - np.einsum("ij,ji->i", k2, np.linalg.solve(K2, k2.T))
+
+    picks = []
+    out = propose(small, q, 2, n_candidates=n, criterion="ivr")
+    for i in range(2):
+        before = g2 @ variances(picks)
+        drop = np.array([before - g2 @ variances(picks + [j]) if j not in picks else -np.inf for j in range(len(X))])
+        j = _where(c, out, i)
+        assert j == int(np.argmax(drop))
+        # normalised by the integrated variance before any conditioning; c sits at its upper bound
+        # here, so c·k − vᵀv cancels ~6 digits in both counts
+        assert out["score"][i] == pytest.approx(drop[j] / (g2 @ variances([], with_failed=False)), rel=1e-3)
+        picks.append(j)
+
+
+def test_unknown_criterion_is_one_line(clean):
+    from porosurrogate.params import ParameterError
+
+    with pytest.raises(ParameterError, match="criterion 'nearest': expected one of width, ivr"):
+        propose(clean, "total_load", 1, 64, criterion="nearest")
+
+
 def test_points_next_to_failures_are_not_proposed():
     ds = synthetic_dataset(n=24)
     fails = synthetic_dataset(n=24, failed=tuple(range(24)))  # same points, all failed
