@@ -64,7 +64,8 @@ _AXIS_SCALE = {"kappa": 1.0, "width": 1e3, "speed": 1.0}  # width shown in mm
 def plot_design_map(model, m: dict, path: str) -> None:
     """Design-space map: filled contours of the QoI's mean, labelled contour lines of peak
     pressure [kPa], hatching where the 95 % interval is wider than the threshold, the
-    extrapolation region outlined, training points (filled: within an eighth of the third
+    extrapolation region outlined, a fluid load fraction's level 1 dotted where the map crosses
+    it (beyond it the solid load is tensile), training points (filled: within an eighth of the third
     parameter's range of the slice) and failed samples marked."""
     import numpy as np
     from matplotlib.lines import Line2D
@@ -87,6 +88,10 @@ def plot_design_map(model, m: dict, path: str) -> None:
     if m["extrapolation"].any():
         ax.contour(X, Y, m["extrapolation"].astype(float), levels=[0.5], colors="red", linewidths=1.2,
                    linestyles="--")
+    # a fluid load fraction above 1 is a tensile solid load on that surface (docs/theory.md, QoIs)
+    above_one = m["qoi"].startswith("fluid_load_fraction") and np.nanmin(m["mean"]) < 1.0 < np.nanmax(m["mean"])
+    if above_one:
+        ax.contour(X, Y, m["mean"], levels=[1.0], colors="black", linewidths=1.0, linestyles=":")
     third, value = m["third"], m["third_value"]
     names = ("kappa", "width", "speed")
     train = {p: model.train_inputs_[p] for p in names}
@@ -109,8 +114,11 @@ def plot_design_map(model, m: dict, path: str) -> None:
     ax.set_ylabel(_AXIS_LABEL[y])
     shown = value * _AXIS_SCALE[third]
     tunit = {"kappa": "m$^2$", "width": "mm", "speed": "rad/s"}[third]
-    ax.set_title(f"{m['qoi']} at {third} = {shown:.3g} {tunit} ({model.mesh_level_} mesh GP, "
-                 f"{model.n_train} training samples)", fontsize=9)
+    low = getattr(model, "low_", None)
+    trained = (f"{model.mesh_level_} mesh GP, {model.n_train} training samples" if low is None else
+               f"co-kriging to the {model.mesh_level_} mesh: {model.n_train} {model.mesh_level_} samples shown, "
+               f"+ {low.n_train} {low.mesh_level_}")
+    ax.set_title(f"{m['qoi']} at {third} = {shown:.3g} {tunit} ({trained})", fontsize=9)
     thr = (f"{m['threshold']:g}" if m["threshold_kind"] == "absolute" else f"{m['threshold']:.0%} of the mean")
     handles = [
         Line2D([], [], color="0.4", lw=0.8, label="peak pressure [kPa] (white lines)"),
@@ -120,6 +128,8 @@ def plot_design_map(model, m: dict, path: str) -> None:
         Line2D([], [], ls="", marker="o", mfc="0.75", mec="0.3", ms=4, label="other training samples (projected)"),
         Line2D([], [], ls="", marker="x", c="red", label="failed samples (projected)"),
     ]
+    if above_one:
+        handles.append(Line2D([], [], color="black", ls=":", label="fraction 1 (beyond: solid load tensile)"))
     ax.legend(handles=handles, fontsize=7, loc="upper left", bbox_to_anchor=(0.0, -0.13), ncol=2, frameon=False)
     save(fig, path)
 
