@@ -345,3 +345,17 @@ def test_train_rom_command_writes_model_and_figure(train_ds, few, tmp_path, caps
     assert rep["sampled_elements"]["cells"] == rep["sampled_elements"]["cells_total"]  # no hyper-reduction
     assert png.stat().st_size > 10_000
     assert load_rom(str(out)).kind == "rom"
+
+
+def test_train_rom_help_states_the_model_defaults(capsys):
+    """The parser is built without importing the reduced model (every command builds it), so its
+    help text states the defaults as literals: they must be the ones ``train_rom`` uses."""
+    from porosurrogate.cli import main
+    from porosurrogate.rom.model import DEFAULT_BAND_WEIGHT, DEFAULT_ECSW_TOL, DEFAULT_SIZE
+
+    with pytest.raises(SystemExit):
+        main(["train-rom", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert f"(default {DEFAULT_SIZE[0]},{DEFAULT_SIZE[1]}," in text
+    assert f"(default {DEFAULT_BAND_WEIGHT:g};" in text
+    assert f"(default {DEFAULT_ECSW_TOL:.0e})".replace("e-0", "e-") in text
