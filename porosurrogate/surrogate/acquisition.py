@@ -61,20 +61,28 @@ def score(kind: str, m: np.ndarray, s: np.ndarray) -> np.ndarray:
     return width / np.abs(tf.inverse(kind, m)) if kind == "log" else width
 
 
+def _candidate_and_failed_features(surrogate, qoi: str, cand: dict) -> tuple[np.ndarray, np.ndarray]:
+    """The QoI's unit-cube features of the candidates and of the surrogate's failed samples."""
+    feat, failed = surrogate.features_[qoi], surrogate.failed_inputs_
+    return tuple(tf.features(d["kappa"], d["width"], d["speed"], surrogate.bounds_, feat) for d in (cand, failed))
+
+
+def _covariance(post, A: np.ndarray, VA: np.ndarray, B: np.ndarray, VB: np.ndarray) -> np.ndarray:
+    """Posterior covariance of the standardised latent function between the rows of A and B,
+    c k(a, b) − vₐ·v_b, with v = L⁻¹ k(X_train, ·) (``Posterior.standardised``); a fictitious
+    observation adds the training data's noise σ²_n + ε (ε the fit's jitter) on its diagonal."""
+    return post.constant * matern52(A, B, post.length_scale) - VA @ VB.T
+
+
 class _Uncertainty:
     """The score of one QoI over the candidates, conditioned on fictitious observations."""
 
     def __init__(self, surrogate, qoi: str, cand: dict):
-        post, self.kind, feat = surrogate.posteriors_[qoi], surrogate.transforms_[qoi], surrogate.features_[qoi]
+        post, self.kind = surrogate.posteriors_[qoi], surrogate.transforms_[qoi]
         self.post = post
-        self.X = tf.features(cand["kappa"], cand["width"], cand["speed"], surrogate.bounds_, feat)
-        # covariance of the standardised latent observations given the training data:
-        # C(a, b) = c k(a, b) + (σ²_n + ε) δ(a, b) − vₐ·v_b with v = L⁻¹ k(X_train, ·); a fictitious
-        # observation has the training data's noise σ²_n + ε (ε the fit's jitter)
+        self.X, self.fixed_X = _candidate_and_failed_features(surrogate, qoi, cand)
         mean, self.V, self.var0 = post.standardised(self.X)
         self.mean = post.z_mean + post.z_std * mean
-        failed = surrogate.failed_inputs_
-        self.fixed_X = tf.features(failed["kappa"], failed["width"], failed["speed"], surrogate.bounds_, feat)
         self.fixed_V = post.standardised(self.fixed_X)[1]
 
     def score(self, picks: list) -> np.ndarray:
@@ -83,8 +91,8 @@ class _Uncertainty:
         S, VS = np.vstack([self.fixed_X, self.X[picks]]), np.vstack([self.fixed_V, self.V[picks]])
         var = self.var0
         if len(S):
-            C_SS = p.constant * matern52(S, S, p.length_scale) + (p.noise + JITTER) * np.eye(len(S)) - VS @ VS.T
-            C_aS = p.constant * matern52(self.X, S, p.length_scale) - self.V @ VS.T
+            C_SS = _covariance(p, S, VS, S, VS) + (p.noise + JITTER) * np.eye(len(S))
+            C_aS = _covariance(p, self.X, self.V, S, VS)
             W = np.linalg.solve(np.linalg.cholesky(C_SS), C_aS.T)
             var = var - np.einsum("ij,ij->j", W, W)
         return score(self.kind, self.mean, p.z_std * np.sqrt(np.maximum(var, 0.0)))
@@ -94,14 +102,12 @@ class _IntegratedVariance:
     """The integrated-variance-reduction score of one QoI over the candidates (module docstring)."""
 
     def __init__(self, surrogate, qoi: str, cand: dict, n_integration: int):
-        post, kind, feat = surrogate.posteriors_[qoi], surrogate.transforms_[qoi], surrogate.features_[qoi]
-        failed = surrogate.failed_inputs_
-        X = np.vstack([tf.features(cand["kappa"], cand["width"], cand["speed"], surrogate.bounds_, feat),
-                       tf.features(failed["kappa"], failed["width"], failed["speed"], surrogate.bounds_, feat)])
+        post, kind = surrogate.posteriors_[qoi], surrogate.transforms_[qoi]
+        X = np.vstack(_candidate_and_failed_features(surrogate, qoi, cand))
         mean, V, _ = post.standardised(X)
         self.n = len(cand["kappa"])
         self.noise = post.noise + JITTER
-        self.C = post.constant * matern52(X, X, post.length_scale) - V @ V.T
+        self.C = _covariance(post, X, V, X, V)
         g = np.ones(self.n)
         if kind == "logit":
             f = tf.inverse(kind, post.z_mean + post.z_std * mean[:self.n])

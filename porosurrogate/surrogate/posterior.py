@@ -103,8 +103,8 @@ class PosteriorStack:
         if len(sizes) != 1:
             raise ValueError(f"stacked posteriors need one training-set shape, got {sorted(sizes)}")
         self.length_scale = np.stack([p.length_scale for p in members])[:, None, :]
-        self.Xs_scaled = np.stack([p.X for p in members]) / self.length_scale
-        self.X_sq = (self.Xs_scaled ** 2).sum(-1)[:, None, :]
+        self.X_scaled = np.stack([p.X for p in members]) / self.length_scale
+        self.X_sq = (self.X_scaled ** 2).sum(-1)[:, None, :]
         self.constant = np.array([p.constant for p in members])[:, None]
         self.noise = np.array([p.noise for p in members])[:, None]
         self.z_mean = np.array([p.z_mean for p in members])[:, None]
@@ -117,7 +117,7 @@ class PosteriorStack:
         v = L⁻¹k* (Q, m, n) and the variances c + σ²_n − ‖v‖² (Q, m)."""
         a = Xs / self.length_scale
         Ks = self.constant[:, :, None] * matern52_of_squared_distance(
-            (a * a).sum(-1)[:, :, None] + self.X_sq - 2.0 * a @ self.Xs_scaled.transpose(0, 2, 1))
+            (a * a).sum(-1)[:, :, None] + self.X_sq - 2.0 * a @ self.X_scaled.transpose(0, 2, 1))
         v = Ks @ self.LinvT
         return (Ks @ self.alpha)[:, :, 0], v, self.constant + self.noise - (v * v).sum(-1)
 
