@@ -340,12 +340,14 @@ def test_neighbour_fallbacks_continuation_and_start_up(chain):
     for k in LOADS:
         assert cont.qoi[k] == pytest.approx(direct.qoi[k], rel=1e-5), k
     # a corrupt neighbour state (NaN): Newton from it fails at once; without a kappa to continue
-    # from, the start-up runs and gives the cold solution s1
+    # from, the start-up runs (no Newton converges from NaN, so a solution can only come from it)
+    # and gives the solution reached from the neighbour.  At kappa = kappa_start the start-up is
+    # the wall-in alone: half the cost of a cold solve at 1e-15, the path tested by the fixture's s1
+    assert BearingOptions().kappa_start == 1e-13
     bad = np.full_like(s1.x, np.nan)
-    cold = solve_bearing(preset("bearing", kappa=1e-15), g, "coarse", initial=bad)
-    assert cold.stats["continuation_steps"] == s1.stats["continuation_steps"]
+    cold = solve_bearing(preset("bearing", kappa=1e-13), g, "coarse", initial=bad)
     for k in LOADS:
-        assert cold.qoi[k] == pytest.approx(s1.qoi[k], rel=1e-9), k
+        assert cold.qoi[k] == pytest.approx(direct.qoi[k], rel=1e-5), k
     # with a kappa the continuation from the corrupt state is tried, fails, and is reported
     with pytest.raises(ConvergenceError, match=r"\(log kappa kappa=.*\): residual is not finite at the initial guess"):
         solve_bearing(preset("bearing", kappa=1e-15), g, "coarse", initial=SimpleNamespace(x=bad, kappa=1e-14))
