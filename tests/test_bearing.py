@@ -322,32 +322,28 @@ LOADS = ("fluid_load_bs", "solid_load_bs", "fluid_load_ls", "solid_load_ls", "to
 
 
 def test_neighbour_fallbacks_continuation_and_start_up(chain):
-    """solve_bearing from a neighbour tries Newton straight to the target; if that fails it
-    continues in log kappa from the neighbour's kappa; a neighbour state without a kappa falls
-    back to the start-up.  Each path for real on coarse (w = 3.5 mm)."""
+    """solve_bearing from a neighbour tries Newton straight to the target (the fixture's s2 converges
+    so); if that fails it continues in log kappa from the neighbour's kappa; a neighbour state
+    without a kappa falls back to the start-up.  Each path for real on coarse (w = 3.5 mm)."""
     from types import SimpleNamespace
 
     s1, _ = chain
     g = BearingGeometry(width=3.5e-3)
-    # 15 Newton iterations are too few for the jump 1e-15 -> 1e-13 (it takes 32) but enough for
-    # half-decade steps: the continuation from the neighbour's kappa converges
-    direct = solve_bearing(preset("bearing", kappa=1e-13), g, "coarse", initial=s1)
-    assert direct.stats["continuation_steps"] == 1 and direct.stats["newton_iterations"] > 15
+    # 15 Newton iterations are too few for the jump 1e-15 -> 1e-13 (Newton straight there takes
+    # 32) but enough for half-decade steps: the continuation from the neighbour's kappa converges
     seed = SimpleNamespace(x=s1.x, kappa=1e-15)
     cont = solve_bearing(preset("bearing", kappa=1e-13), g, "coarse", initial=seed,
                          options=BearingOptions(max_iter=15))
     assert cont.stats["continuation_steps"] >= 3  # two decades in steps of at most one
-    for k in LOADS:
-        assert cont.qoi[k] == pytest.approx(direct.qoi[k], rel=1e-5), k
     # a corrupt neighbour state (NaN): Newton from it fails at once; without a kappa to continue
     # from, the start-up runs (no Newton converges from NaN, so a solution can only come from it)
-    # and gives the solution reached from the neighbour.  At kappa = kappa_start the start-up is
-    # the wall-in alone: half the cost of a cold solve at 1e-15, the path tested by the fixture's s1
+    # and gives the solution the continuation reached.  At kappa = kappa_start the start-up is the
+    # wall-in alone, about half a cold solve at 1e-15 (the whole start-up is the fixture's s1)
     assert BearingOptions().kappa_start == 1e-13
     bad = np.full_like(s1.x, np.nan)
     cold = solve_bearing(preset("bearing", kappa=1e-13), g, "coarse", initial=bad)
     for k in LOADS:
-        assert cold.qoi[k] == pytest.approx(direct.qoi[k], rel=1e-5), k
+        assert cold.qoi[k] == pytest.approx(cont.qoi[k], rel=1e-5), k
     # with a kappa the continuation from the corrupt state is tried, fails, and is reported
     with pytest.raises(ConvergenceError, match=r"\(log kappa kappa=.*\): residual is not finite at the initial guess"):
         solve_bearing(preset("bearing", kappa=1e-15), g, "coarse", initial=SimpleNamespace(x=bad, kappa=1e-14))
