@@ -22,8 +22,8 @@ KIND = "rom"
 DEFAULT_TOL = None  # POD truncation by energy: off by default (the default is DEFAULT_SIZE)
 DEFAULT_SIZE = (60, 62)  # modes (u, p), capped at the number of snapshots: measured on the 124 coarse
 # training samples, 30 u modes (tol 1e-5) gave 2-4x the p error of 60 (the gap is what needs them)
-DEFAULT_ECSW_TOL = 1e-2  # relative residual of the ECSW fit: 3e-2 / 2e-2 / 1e-2 gave 993 / 1169 / 1478 cells and
-# p errors 4.8 / 4.4 / 3.5 % (median, coarse test set of the 1 deg outflow-cut FOM), online 0.26 -> 0.38 s from 3e-2 to 1e-2 (docs/rom.md, 7)
+DEFAULT_ECSW_TOL = 1e-2  # relative residual of the ECSW fit: 3e-2 / 1e-2 give 933 / 1419 cells and p errors
+# 5.3 / 3.45 % (median, coarse test set), online 0.50 -> 0.60 s from 3e-2 to 1e-2 in one process (docs/rom.md, 7)
 DEFAULT_BAND_WEIGHT = 30.0  # weight of the contact band's displacement in the POD inner product
 PARAMS = ("kappa", "width", "speed")
 QOI_MAIN = ("fluid_load_bs", "solid_load_bs", "fluid_load_ls", "solid_load_ls", "total_load", "peak_pressure")
