@@ -69,8 +69,8 @@ def _candidate_and_failed_features(surrogate, qoi: str, cand: dict) -> tuple[np.
 
 def _covariance(post, A: np.ndarray, VA: np.ndarray, B: np.ndarray, VB: np.ndarray) -> np.ndarray:
     """Posterior covariance of the standardised latent function between the rows of A and B,
-    c k(a, b) − vₐ·v_b, with v = L⁻¹ k(X_train, ·) (``Posterior.standardised``); a fictitious
-    observation adds the training data's noise σ²_n + ε (ε the fit's jitter) on its diagonal."""
+    c k(a, b) − vₐ·v_b, with v = L⁻¹ k(X_train, ·) (``Posterior.standardised``).  Noise-free: the
+    callers add a fictitious observation's noise σ²_n + ε (ε the fit's jitter) where they need it."""
     return post.constant * matern52(A, B, post.length_scale) - VA @ VB.T
 
 
