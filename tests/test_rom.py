@@ -206,6 +206,17 @@ def test_lagged_cells_tangent_reaches_the_plain_newton_root(rom):
     np.testing.assert_allclose(sum(p[0] for p in parts.values()), r, rtol=1e-12, atol=1e-14)
     np.testing.assert_allclose(sum(p[1] for p in parts.values()), K, rtol=1e-12, atol=1e-14)
     assert op.lagged_terms == ("cells",)
+    # the single-precision projection of the lagged tangent: ~1e-7 off, the residual untouched
+    single = op.evaluate_terms(q0, ["cells"], lagged_single=True)["cells"]
+    K_cells = parts["cells"][1]
+    np.testing.assert_array_equal(single[0], parts["cells"][0])
+    assert 0 < np.abs(single[1] - K_cells).max() <= 1e-5 * np.abs(K_cells).max()
+    # the state V q is reused only for the same coordinates, also after an in-place change of q
+    q = q0.copy()
+    op.evaluate(q, want_matrix=False)
+    q[rom.r_u] += 1e-3
+    np.testing.assert_allclose(op.evaluate(q, want_matrix=False)[0], rom.operator(k, w, om)[1].evaluate(
+        q, want_matrix=False)[0], rtol=0, atol=1e-14 * np.abs(r).max())
     q_plain, plain = reduced_newton(op, q0, atol=rom.meta["atol"], refresh=0.0)
     q_lag, lag = reduced_newton(op, q0, atol=rom.meta["atol"], refresh=0.8)
     assert plain["surface_tangents"] == 0 and plain["history"][-1] <= 1e3 * rom.meta["atol"]

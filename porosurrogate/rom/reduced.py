@@ -50,6 +50,9 @@ class ReducedOperator:
                                       np.ascontiguousarray(self.V[dofs[:, m:], r_u:]))
         self.bases = bases
         self.active, self.Ve = bases  # active element positions; element bases V_e per term
+        self._Ve_single = {}  # float32 copies of the element bases, made on first use
+        self._last = (None, None)  # (q, V q) of the last evaluation: the line search's accepted
+        # trial point is the next iterate, where the solver evaluates the surface tangents
         self.timing = {"kernels": 0.0, "projection": 0.0}
 
     def state(self, q: np.ndarray) -> np.ndarray:
@@ -70,23 +73,39 @@ class ReducedOperator:
         K = sum((p[1] for p in parts), np.zeros((self.r, self.r))) if want_matrix else None
         return r, K
 
-    def evaluate_terms(self, q: np.ndarray, names, want_matrix: bool = True) -> dict:
+    def evaluate_terms(self, q: np.ndarray, names, want_matrix: bool = True, lagged_single: bool = False) -> dict:
         """{term: (r^_term, K^_term or None)} of the named terms at q (the reduced solver
-        refreshes the terms' tangents separately)."""
+        refreshes the terms' tangents separately).  ``lagged_single``: the tangents of the
+        ``lagged_terms`` are projected in single precision (relative error ~1e-7; for a Newton
+        matrix that is lagged anyway: the residuals stay exact, and so does the root)."""
         t0 = time.perf_counter()
-        x = self.V @ q
+        q_last, x = self._last
+        if q_last is None or not np.array_equal(q_last, q):
+            x = self.V @ q
+            self._last = (np.array(q, float), x)
         local = {name: self._local(name, x, want_matrix) for name in names if self.active[name].size}
         t1 = time.perf_counter()
-        parts = {name: self._project(name, Re, Ke if want_matrix else None) for name, (Re, Ke) in local.items()}
+        parts = {name: self._project(name, Re, Ke if want_matrix else None,
+                                     single=lagged_single and name in self.lagged_terms)
+                 for name, (Re, Ke) in local.items()}
         t2 = time.perf_counter()
         self.timing["kernels"] += t1 - t0
         self.timing["projection"] += t2 - t1
         return parts
 
-    def _project(self, name, Re, Ke):
+    def _single_bases(self, name):
+        if name not in self._Ve_single:
+            Ve = self.Ve[name]
+            self._Ve_single[name] = (Ve.astype(np.float32) if self.r_u is None
+                                     else tuple(v.astype(np.float32) for v in Ve))
+        return self._Ve_single[name]
+
+    def _project(self, name, Re, Ke, single: bool = False):
         """(V_e^T r_e summed, V_e^T K_e V_e summed or None) of one term's element arrays: a
         stacked matmul K_e V_e, then one GEMM over all elements (np.matmul measured 1.6x faster
-        than einsum's batched path here, which returns a non-contiguous product)."""
+        than einsum's batched path here, which returns a non-contiguous product).  ``single``:
+        the tangent's products in float32 (the residual's stay in float64); measured on the
+        cells of the default coarse model: 65 -> 24 ms, relative difference 2e-7."""
         r = np.zeros(self.r)
         K = np.zeros((self.r, self.r)) if Ke is not None else None
         if self.r_u is None:
@@ -106,6 +125,9 @@ class ReducedOperator:
         if mp:
             Vp2 = Vp.reshape(n * mp, rp)
             r[cp] += Vp2.T @ Re[:, mu:].reshape(n * mp)
+        if Ke is not None and single:
+            Vu, Vp = self._single_bases(name)
+            Vu2, Vp2, Ke = Vu.reshape(n * mu, ru), Vp.reshape(n * mp, rp), Ke.astype(np.float32)
         if Ke is not None:
             K[cu, cu] += Vu2.T @ np.matmul(Ke[:, :mu, :mu], Vu).reshape(n * mu, ru)
             if mp:

@@ -15,7 +15,9 @@ the surface terms' tangents are evaluated at every iterate, and the cells'
 previous value or when a line search along the lagged tangent found no decrease (``refresh`` =
 0: plain Newton); the fixed point is the same (the residual is always exact).  Measured on the
 32 coarse test points (``bench/rom_newton.py``): median Newton 0.72 s -> 0.23 s with
-``refresh`` = 0.9 (1 full + 10 surface tangents), the same roots to 3e-9.
+``refresh`` = 0.9 (1 full + 10 surface tangents), the same roots to 3e-9.  Being lagged, the
+cells' tangent is also projected in single precision (``evaluate_terms(..., lagged_single=True)``
+when ``refresh`` > 0; plain Newton stays in double).
 """
 
 from __future__ import annotations
@@ -30,7 +32,7 @@ from ..fom.newton import ConvergenceError
 def reduced_newton(operator, q0: np.ndarray, atol: float = 1e-9, xtol: float = 1e-10, max_iter: int = 60,
                    max_halvings: int = 12, label: str = "", refresh: float = 0.9, r0=None):
     """Solve r^(q) = 0 from q0 (``r0``: r^(q0), if already known).  ``operator``:
-    ``evaluate(q, want_matrix)`` -> (r^, K^) and ``evaluate_terms(q, names)`` ->
+    ``evaluate(q, want_matrix)`` -> (r^, K^) and ``evaluate_terms(q, names, lagged_single=...)`` ->
     {name: (r^_name, K^_name)}, with ``lagged_terms`` (names whose tangent may be kept from an
     earlier iterate; () = plain Newton).  Returns (q, info) with info = {"iterations" (linear
     solves), "tangents" (of all terms), "surface_tangents" (of the other terms only), "history",
@@ -54,7 +56,7 @@ def reduced_newton(operator, q0: np.ndarray, atol: float = 1e-9, xtol: float = 1
             raise ConvergenceError(f"{label}: reduced Newton did not converge in {max_iter} iterations "
                                    f"(residual {hist[-1]:.3e})", hist)
         current = K_lag is None or (len(hist) > 1 and hist[-1] > refresh * hist[-2])
-        parts = operator.evaluate_terms(q, names if current else fresh)
+        parts = operator.evaluate_terms(q, names if current else fresh, lagged_single=bool(lagged) and refresh > 0)
         if current:
             K_lag = sum((parts[n][1] for n in lagged if n in parts), np.zeros((q.size, q.size)))
             tangents += 1
