@@ -1,7 +1,7 @@
 """Adaptive sampling against more Sobol' points, both arms from the same 32 coarse samples.
 
     python bench/adaptive.py [--train datasets/bearing_train.nc] [--test datasets/bearing_test.nc]
-                             [--n 32] [--batch 8] [--criterion width|ivr] [--workers 2]
+                             [--n 32] [--batch 8] [--criterion width|ivr|eigf] [--workers 2]
                              [--run-dir /tmp/adaptive.run]
 
 - base: a surrogate (shipped settings) on the first 32 samples of the training set (the

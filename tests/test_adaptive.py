@@ -116,10 +116,45 @@ def test_ivr_picks_the_largest_drop_of_the_integrated_output_variance(small, q):
         picks.append(j)
 
 
+def test_eigf_picks_the_largest_expected_departure_from_the_nearest_observation(small):
+    """The first two eigf picks against a direct count: the nearest observed point (training
+    samples, the failed sample at its predicted mean, then the first pick at its predicted mean)
+    by length-scaled distance, and the latent variance refactored with fictitious observations
+    at the failed sample and the first pick."""
+    from porosurrogate.surrogate.posterior import JITTER, matern52
+
+    q, n = "fluid_load_fraction_bs", 128
+    c = candidates(small.bounds_, n)
+    post, kind = small.posteriors_[q], small.transforms_[q]
+    feat = small.features_[q]
+    X = tf.features(c["kappa"], c["width"], c["speed"], small.bounds_, feat)
+    failed = tf.features(*(small.failed_inputs_[p] for p in ("kappa", "width", "speed")), small.bounds_, feat)
+    m, _ = post.predict(X)
+    f = tf.inverse(kind, m)
+    P = np.vstack([small.train_features(feat), failed])
+    zP = np.concatenate([tf.forward(kind, small.train_outputs_[q]), post.predict(failed)[0]])
+    out = propose(small, q, 2, n_candidates=n, criterion="eigf")
+    picks = []
+    for i in range(2):
+        X2 = np.vstack([post.X, failed, X[picks]])
+        K2 = post.constant * matern52(X2, X2, post.length_scale) + (post.noise + JITTER) * np.eye(len(X2))
+        k2 = post.constant * matern52(X, X2, post.length_scale)
+        var = post.constant + post.noise - np.einsum("ij,ji->i", k2, np.linalg.solve(K2, k2.T))
+        s2 = post.z_std ** 2 * np.maximum(var, 0.0)
+        d = np.linalg.norm((X[:, None, :] - P[None]) / post.length_scale, axis=-1)
+        e = 2 * tf.Z95 * f * (1 - f) * np.sqrt((m - zP[np.argmin(d, axis=1)]) ** 2 + s2)
+        e[picks] = -np.inf
+        j = _where(c, out, i)
+        assert j == int(np.argmax(e))
+        assert out["score"][i] == pytest.approx(e[j], rel=1e-4)
+        picks.append(j)
+        P, zP = np.vstack([P, X[j]]), np.append(zP, m[j])
+
+
 def test_unknown_criterion_is_one_line(clean):
     from porosurrogate.params import ParameterError
 
-    with pytest.raises(ParameterError, match="criterion 'nearest': expected one of width, ivr"):
+    with pytest.raises(ParameterError, match="criterion 'nearest': expected one of width, ivr, eigf"):
         propose(clean, "total_load", 1, 64, criterion="nearest")
 
 

@@ -1,6 +1,6 @@
 """Where to solve next: a batch of design points chosen by the surrogate's uncertainty.
 
-Two criteria (``propose(..., criterion=...)``).
+Three criteria (``propose(..., criterion=...)``).
 
 ``"width"`` (maximum variance).  For one QoI q of a fitted ``Surrogate``, the score of a
 candidate point x is the width of its 95 % interval in output units,
@@ -30,6 +30,20 @@ the integrated output variance over the Sobol' candidates that observing c remov
 Each pick updates C by the rank-one conditioning C ← C − C(·, c) C(c, ·) / (C(c, c) + σ²_n + ε).
 The integral is over the Sobol' candidates only (uniform in the unit cube), so the boundary
 counts by its volume, not by the size of its variance.
+
+``"eigf"`` (expected improvement for global fit, Lam & Notz 2008).  The two criteria above
+depend on the training inputs and the hyperparameters only, not on the observed values.  This
+one also looks at the data: with x_nn the observed point nearest to x in the length-scaled
+features x/ℓ and z_nn its latent value,
+
+    E(x) = 2 · 1.96 · g(x) · √((m(x) − z_nn)² + s(x)²),
+
+E[(Z(x) − z_nn)²] in latent units turned into output units by the delta-method weight g
+(f(1 − f) for the logit, 1 for the log, relative, and for the identity), so that with the first
+term dropped it is the width criterion's small-s form.  The first term is large where the
+predicted surface moves far from its nearest observation (steep regions), the second where it
+is uncertain.  Batch picks and failed samples count as observations at their predicted mean
+(kriging believer) in both terms.
 """
 
 from __future__ import annotations
@@ -85,8 +99,9 @@ class _Uncertainty:
         self.mean = post.z_mean + post.z_std * mean
         self.fixed_V = post.standardised(self.fixed_X)[1]
 
-    def score(self, picks: list) -> np.ndarray:
-        """Scores of the candidates after observations at the failed samples and at ``picks``."""
+    def latent_std(self, picks: list) -> np.ndarray:
+        """Latent standard deviations of the candidates after observations at the failed samples
+        and at ``picks``."""
         p = self.post
         S, VS = np.vstack([self.fixed_X, self.X[picks]]), np.vstack([self.fixed_V, self.V[picks]])
         var = self.var0
@@ -95,7 +110,37 @@ class _Uncertainty:
             C_aS = _covariance(p, self.X, self.V, S, VS)
             W = np.linalg.solve(np.linalg.cholesky(C_SS), C_aS.T)
             var = var - np.einsum("ij,ij->j", W, W)
-        return score(self.kind, self.mean, p.z_std * np.sqrt(np.maximum(var, 0.0)))
+        return p.z_std * np.sqrt(np.maximum(var, 0.0))
+
+    def score(self, picks: list) -> np.ndarray:
+        """Scores of the candidates after observations at the failed samples and at ``picks``."""
+        return score(self.kind, self.mean, self.latent_std(picks))
+
+
+class _GlobalFit(_Uncertainty):
+    """The expected-improvement-for-global-fit score of one QoI (module docstring)."""
+
+    def __init__(self, surrogate, qoi: str, cand: dict):
+        super().__init__(surrogate, qoi, cand)
+        ell = self.post.length_scale
+        self.Xs = self.X / ell
+        observed = surrogate.train_features(surrogate.features_[qoi]) / ell
+        z_observed = tf.forward(self.kind, surrogate.train_outputs_[qoi])
+        fixed_mean = self.post.z_mean + self.post.z_std * self.post.standardised(self.fixed_X)[0]
+        self.P = np.vstack([observed, self.fixed_X / ell])  # points with a value, scaled by ℓ
+        self.zP = np.concatenate([z_observed, fixed_mean])
+        if self.kind == "logit":
+            f = tf.inverse(self.kind, self.mean)
+            self.gain = f * (1.0 - f)
+        else:
+            self.gain = np.ones_like(self.mean)
+
+    def score(self, picks: list) -> np.ndarray:
+        P, zP = np.vstack([self.P, self.Xs[picks]]), np.concatenate([self.zP, self.mean[picks]])
+        d2 = (self.Xs * self.Xs).sum(1)[:, None] + (P * P).sum(1)[None, :] - 2.0 * self.Xs @ P.T
+        nearest = np.argmin(d2, axis=1)
+        s = self.latent_std(picks)
+        return 2.0 * tf.Z95 * self.gain * np.sqrt((self.mean - zP[nearest]) ** 2 + s * s)
 
 
 class _IntegratedVariance:
@@ -132,12 +177,12 @@ class _IntegratedVariance:
         return (self.g2 @ (C * C)) / (np.maximum(C.diagonal()[:self.n], 0.0) + self.noise) / self.total
 
 
-CRITERIA = ("width", "ivr")
+CRITERIA = ("width", "ivr", "eigf")
 
 
 def propose(surrogate, qoi, batch: int, n_candidates: int = 2048, seed: int = 0, criterion: str = "width") -> dict:
     """A batch of ``batch`` design points for ``qoi`` (a QoI name or a list of them) by ``criterion``
-    (``"width"`` or ``"ivr"``; module docstring).
+    (``"width"``, ``"ivr"`` or ``"eigf"``; module docstring).
 
     Several QoIs: the score is the sum of each QoI's score divided by its largest value over
     the candidates before the batch (each QoI counts alike).  Derived QoIs (fluid/solid
@@ -157,6 +202,8 @@ def propose(surrogate, qoi, batch: int, n_candidates: int = 2048, seed: int = 0,
     regressed = dict.fromkeys(DERIVED.get(q, q) for q in names)
     if criterion == "width":
         terms = [_Uncertainty(surrogate, b, cand) for b in regressed]
+    elif criterion == "eigf":
+        terms = [_GlobalFit(surrogate, b, cand) for b in regressed]
     else:
         terms = [_IntegratedVariance(surrogate, b, cand, int(n_candidates)) for b in regressed]
     norms = [1.0] * len(terms) if len(terms) == 1 else [float(t.score([]).max()) or 1.0 for t in terms]
