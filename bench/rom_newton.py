@@ -9,7 +9,9 @@ numba / BLAS thread as ``ReducedModel.solve`` does.  ``refresh`` = 0 is plain Ne
 term's tangent at every iterate), the baseline of the ratios.  Prints a table: median Newton
 time and its ratio to the baseline's (over the points where both converge), median counts of
 full tangents / surface-only tangents / residuals, failures, and the largest difference of the
-root from the baseline's.  Then, at the default ``refresh``'s roots, the hierarchical indicator
+root from the baseline's.  Every lagged run projects the lagged cells tangent in single
+precision (the default); the row "DEFAULT, double" is the default ``refresh`` with it in double.
+Then, at the default ``refresh``'s roots, the hierarchical indicator
 with its own cells tangent (baseline) and with the leading-half block of the solve's lagged one:
 median times, their ratio, and the largest relative change of the indicator's value.
 """
@@ -49,6 +51,7 @@ def main(argv=None) -> int:
         values.append(DEFAULT_REFRESH)
     if values[0] != 0.0:
         values.insert(0, 0.0)
+    values.append("double")  # the default refresh, lagged tangent in double precision
     idx = np.flatnonzero(ds["status"].values == 0)
     res = {v: [] for v in values}  # per point: (seconds, tangents, surface tangents, residuals, q) or None
     ind = []  # per converged point of the default refresh: (own seconds, lagged seconds, own, lagged)
@@ -62,7 +65,9 @@ def main(argv=None) -> int:
                 _, q0, _ = rom.start_coordinates(op, k, w, om)
                 t0 = time.perf_counter()
                 try:
-                    q, info = reduced_newton(op, q0, atol=rom.meta["atol"], refresh=v)
+                    q, info = reduced_newton(op, q0, atol=rom.meta["atol"],
+                                             refresh=DEFAULT_REFRESH if v == "double" else v,
+                                             lagged_single=v != "double")
                     res[v].append((time.perf_counter() - t0, info["tangents"], info["surface_tangents"],
                                    len(info["history"]), q))
                     if v == DEFAULT_REFRESH:
@@ -89,7 +94,8 @@ def main(argv=None) -> int:
         tb = np.median([base[j][0] for j in both])
         dq = max(np.linalg.norm(res[v][j][4] - base[j][4]) / np.linalg.norm(base[j][4]) for j in both)
         med = [np.median([r[c] for r in ok]) for c in (1, 2, 3)]
-        print(f"| {v:g}{' (plain)' if v == 0 else ''} | {t:.3f} | {t / tb:.2f} | {med[0]:g} | {med[1]:g} | "
+        name = f"{DEFAULT_REFRESH:g}, double" if v == "double" else f"{v:g}{' (plain)' if v == 0 else ''}"
+        print(f"| {name} | {t:.3f} | {t / tb:.2f} | {med[0]:g} | {med[1]:g} | "
               f"{med[2]:g} | {idx.size - len(ok)} | {dq:.1e} |")
     own_t, lag_t = np.median([i[0] for i in ind]), np.median([i[1] for i in ind])
     change = max(abs(i[3] - i[2]) / i[2] for i in ind)

@@ -121,6 +121,39 @@ def test_numpy_posterior_equals_scikit_learn():
     assert post.factor_error() < 1e-8
 
 
+def test_leave_one_out_amplitude_against_refactoring():
+    """λ of ``loo_variance_scale`` against n refits with one sample left out (same hyperparameters,
+    standardised units); the rescaled posterior keeps the mean, scales the variance by λ and has
+    λ = 1."""
+    from porosurrogate.surrogate.posterior import JITTER, matern52
+
+    rng = np.random.default_rng(3)
+    X = rng.uniform(size=(30, 3))
+    z = np.sin(3 * X[:, 0]) + X[:, 2]
+    z = (z - z.mean()) / z.std()
+    ell, c, noise = np.array([0.4, 0.7, 0.5]), 1.3, 1e-3
+    K = c * matern52(X, X, ell) + (noise + JITTER) * np.eye(30)
+    L = np.linalg.cholesky(K)
+    post = Posterior(X=X, constant=c, length_scale=ell, noise=noise, z_mean=0.0, z_std=1.0,
+                     alpha=np.linalg.solve(K, z), L=L)
+    sq = []
+    for i in range(30):
+        keep = np.arange(30) != i
+        k_i = K[keep, i]
+        m = k_i @ np.linalg.solve(K[np.ix_(keep, keep)], z[keep])
+        var = K[i, i] - k_i @ np.linalg.solve(K[np.ix_(keep, keep)], k_i)
+        sq.append((z[i] - m) ** 2 / var)
+    lam = post.loo_variance_scale()
+    assert lam == pytest.approx(np.mean(sq), rel=1e-8) and lam != pytest.approx(1.0, abs=0.05)
+    Xs = rng.uniform(size=(50, 3))
+    m0, s0 = post.predict(Xs)
+    m1, s1 = post.scaled(lam).predict(Xs)
+    np.testing.assert_allclose(m1, m0, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(s1, np.sqrt(lam) * s0, rtol=1e-6)
+    assert post.scaled(lam).loo_variance_scale() == pytest.approx(1.0, rel=1e-6)
+    assert post.scaled(lam).factor_error() < 1e-8
+
+
 # ----------------------------------------------------------------------------- fit / predict
 def test_coverage_on_a_known_function(fitted):
     rng = np.random.default_rng(7)

@@ -30,11 +30,12 @@ from ..fom.newton import ConvergenceError
 
 
 def reduced_newton(operator, q0: np.ndarray, atol: float = 1e-9, xtol: float = 1e-10, max_iter: int = 60,
-                   max_halvings: int = 12, label: str = "", refresh: float = 0.9, r0=None):
+                   max_halvings: int = 12, label: str = "", refresh: float = 0.9, r0=None, lagged_single: bool = True):
     """Solve r^(q) = 0 from q0 (``r0``: r^(q0), if already known).  ``operator``:
     ``evaluate(q, want_matrix)`` -> (r^, K^) and ``evaluate_terms(q, names, lagged_single=...)`` ->
     {name: (r^_name, K^_name)}, with ``lagged_terms`` (names whose tangent may be kept from an
-    earlier iterate; () = plain Newton).  Returns (q, info) with info = {"iterations" (linear
+    earlier iterate; () = plain Newton; ``lagged_single``: their tangents projected in single
+    precision when ``refresh`` > 0).  Returns (q, info) with info = {"iterations" (linear
     solves), "tangents" (of all terms), "surface_tangents" (of the other terms only), "history",
     "solve_seconds", "lagged_tangent" (the lagged terms' last tangent, or None)}; raises
     ``ConvergenceError`` naming ``label`` and the residual history."""
@@ -56,7 +57,7 @@ def reduced_newton(operator, q0: np.ndarray, atol: float = 1e-9, xtol: float = 1
             raise ConvergenceError(f"{label}: reduced Newton did not converge in {max_iter} iterations "
                                    f"(residual {hist[-1]:.3e})", hist)
         current = K_lag is None or (len(hist) > 1 and hist[-1] > refresh * hist[-2])
-        parts = operator.evaluate_terms(q, names if current else fresh, lagged_single=bool(lagged) and refresh > 0)
+        parts = operator.evaluate_terms(q, names if current else fresh, lagged_single=lagged_single and bool(lagged) and refresh > 0)
         if current:
             K_lag = sum((parts[n][1] for n in lagged if n in parts), np.zeros((q.size, q.size)))
             tangents += 1

@@ -59,6 +59,15 @@ def fit_gp(X: np.ndarray, z: np.ndarray, restarts: int, seed: int):
         return gpr.fit(X, z)
 
 
+def fitted_posterior(gpr, X: np.ndarray) -> tuple[Posterior, float]:
+    """(the ``Posterior`` of a fitted regressor with its amplitude multiplied by λ = max(1, λ_LOO),
+    λ): widened where the leave-one-out residuals say the maximum-likelihood intervals are too
+    narrow, never narrowed (``posterior`` module docstring; docs/surrogate.md)."""
+    post = Posterior.from_sklearn(gpr, X)
+    lam = max(1.0, post.loo_variance_scale())
+    return (post.scaled(lam) if lam > 1.0 else post), lam
+
+
 def make_kernel():
     """c · Matérn-5/2(ℓ₁, ℓ₂, ℓ₃) + σ²_n with the bounds of docs/surrogate.md (initial ℓ = 0.5)."""
     from sklearn.gaussian_process.kernels import ConstantKernel, Matern, WhiteKernel
@@ -166,7 +175,7 @@ class Surrogate:
         candidates = tf.FEATURES if self.features == "auto" else (self.features,)
         X = {f: self.train_features(f) for f in candidates}
         self.train_outputs_, self.transforms_, self.posteriors_, self.features_ = {}, {}, {}, {}
-        self.log_marginal_likelihood_, self.feature_log_marginal_likelihood_ = {}, {}
+        self.log_marginal_likelihood_, self.feature_log_marginal_likelihood_, self.variance_scale_ = {}, {}, {}
         for i, q in enumerate(tqdm(REGRESSED, desc="train-gp", unit="qoi", disable=not self.verbose)):
             y = regressed_values(dataset, q, ok)
             kind = tf.choose_transform(y, REGRESSED[q])
@@ -182,7 +191,7 @@ class Surrogate:
             self.feature_log_marginal_likelihood_[q] = {f: float(g.log_marginal_likelihood_value_)
                                                         for f, g in fits.items()}
             self.log_marginal_likelihood_[q] = float(fits[best].log_marginal_likelihood_value_)
-            self.posteriors_[q] = Posterior.from_sklearn(fits[best], X[best])
+            self.posteriors_[q], self.variance_scale_[q] = fitted_posterior(fits[best], X[best])
         return self
 
     @property

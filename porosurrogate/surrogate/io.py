@@ -43,7 +43,9 @@ def _gp_metadata(model) -> str:
         "bounds": {k: list(v) for k, v in model.bounds_.items()},
         "features": model.features_, "features_setting": model.features,
         "restarts": int(model.restarts), "seed": int(model.seed), "mesh_level": model.mesh_level_,
-        "kernel": "ConstantKernel * Matern(nu=2.5, anisotropic) + WhiteKernel; normalize_y; alpha=1e-10",
+        "kernel": "ConstantKernel * Matern(nu=2.5, anisotropic) + WhiteKernel; normalize_y; alpha=1e-10; "
+                  "constant and noise multiplied by variance_scale = max(1, leave-one-out estimate)",
+        "variance_scale": dict(model.variance_scale_),
     }, sort_keys=True)
 
 
@@ -147,6 +149,7 @@ def _read_gp(g, path: str, model, where: str = "", offset=None, extra=()):
     model.mesh_level_ = str(meta.get("mesh_level", "unknown"))
     model.units_ = dict(meta["units"])
     model.transforms_ = dict(meta["transforms"])
+    model.variance_scale_ = {q: float(v) for q, v in meta.get("variance_scale", {}).items()}
     model.train_outputs_, model.posteriors_, model.log_marginal_likelihood_ = {}, {}, {}
     for i, q in enumerate(names):
         X = model.train_features(model.features_[q])

@@ -28,7 +28,6 @@ import numpy as np
 from ..params import ParameterError
 from . import transforms as tf
 from .gp import PARAMETERS, REGRESSED, Surrogate, regressed_values
-from .posterior import Posterior
 
 RHO_BOUNDS = (-3.0, 3.0)
 GLS_ROUNDS = 2
@@ -45,7 +44,7 @@ class MultiFidelitySurrogate(Surrogate):
     def fit(self, low, high) -> "MultiFidelitySurrogate":
         from tqdm import tqdm
 
-        from .gp import fit_gp
+        from .gp import fit_gp, fitted_posterior
 
         self.low_ = Surrogate(features=self.features, restarts=self.restarts, seed=self.seed,
                               verbose=self.verbose).fit(low)
@@ -64,6 +63,7 @@ class MultiFidelitySurrogate(Surrogate):
         self.units_ = dict(lo.units_)
         self.transforms_ = dict(lo.transforms_)
         self.train_outputs_, self.posteriors_, self.rho_, self.log_marginal_likelihood_ = {}, {}, {}, {}
+        self.variance_scale_ = {}
         for i, q in enumerate(tqdm(REGRESSED, desc="train-gp (high)", unit="qoi", disable=not self.verbose)):
             y = regressed_values(high, q, ok)
             z = tf.forward(self.transforms_[q], y)
@@ -86,7 +86,7 @@ class MultiFidelitySurrogate(Surrogate):
             self.rho_[q] = rho
             self.train_outputs_[q] = y
             self.log_marginal_likelihood_[q] = float(gpr.log_marginal_likelihood_value_)
-            self.posteriors_[q] = Posterior.from_sklearn(gpr, X)
+            self.posteriors_[q], self.variance_scale_[q] = fitted_posterior(gpr, X)
         return self
 
     @property

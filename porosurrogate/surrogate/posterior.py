@@ -13,6 +13,18 @@ regressor), the predictive latent Gaussian at x* is
 exactly scikit-learn's ``predict(return_std=True)`` (whose variance includes the white
 noise, i.e. the scatter of a new full-order solve about the smooth trend).
 
+Amplitude by cross-validation.  The length scales are scikit-learn's maximum-likelihood
+estimates; the amplitude (c and σ²_n together) is then rescaled by the leave-one-out estimate
+(Bachoc 2013; Rasmussen & Williams eq. 5.12: the LOO residual of sample i is αᵢ / [K⁻¹]ᵢᵢ, its
+predictive variance 1 / [K⁻¹]ᵢᵢ)
+
+    λ = (1/n) Σᵢ αᵢ² / [K⁻¹]ᵢᵢ,      c, σ²_n → λc, λσ²_n   (refactored with the same ε),
+
+which leaves the mean unchanged and scales every predictive variance by λ, so that the
+standardised LOO residuals of the training samples have unit mean square (``Posterior.scaled``).
+The fit applies it only where λ > 1 (``gp.fitted_posterior``): it widens intervals that the
+training data show to be too narrow and never narrows the likelihood's.
+
 ``PosteriorStack`` evaluates several such GPs on the same training samples (one per QoI,
 each with its own features and hyperparameters) in one batched product, so a query of all
 QoIs costs a few numpy calls instead of a few per QoI.
@@ -65,6 +77,23 @@ class Posterior:
 
     def __post_init__(self):
         self._Linv = np.linalg.solve(self.L, np.eye(len(self.L)))
+
+    def loo_variance_scale(self) -> float:
+        """λ = mean over the training samples of αᵢ² / [K⁻¹]ᵢᵢ: the mean square of the standardised
+        leave-one-out residuals (1 for a posterior whose amplitude is the LOO estimate)."""
+        return float(np.mean(self.alpha ** 2 / (self._Linv ** 2).sum(axis=0)))
+
+    def scaled(self, lam: float) -> "Posterior":
+        """The posterior with the kernel amplitude (c, σ²_n) multiplied by ``lam``, refactored with
+        the same jitter ε: the mean and the variances × ``lam`` up to ε (~1e-10)."""
+        z = self.L @ (self.L.T @ self.alpha)  # the standardised training targets
+        c, noise = self.constant * lam, self.noise * lam
+        K = c * matern52(self.X, self.X, self.length_scale)
+        K[np.diag_indices_from(K)] += noise + JITTER
+        L = np.linalg.cholesky(K)
+        alpha = np.linalg.solve(L.T, np.linalg.solve(L, z))
+        return Posterior(X=self.X, constant=c, length_scale=self.length_scale, noise=noise, z_mean=self.z_mean,
+                         z_std=self.z_std, alpha=alpha, L=L)
 
     def predict(self, Xs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Latent predictive mean and standard deviation at the rows of Xs (m, d): the stack of
