@@ -1,7 +1,7 @@
 """Adaptive sampling against more Sobol' points, both arms from the same 32 coarse samples.
 
     python bench/adaptive.py [--train datasets/bearing_train.nc] [--test datasets/bearing_test.nc]
-                             [--n 32] [--batch 8] [--criterion width|ivr|eigf] [--workers 2]
+                             [--n 32] [--batch 8] [--criterion eigf|width|ivr] [--workers 2]
                              [--run-dir /tmp/adaptive.run]
 
 - base: a surrogate (shipped settings) on the first 32 samples of the training set (the
@@ -49,7 +49,7 @@ def main(argv=None) -> int:
     ap.add_argument("--n", type=int, default=32, help="points each arm adds (default 32)")
     ap.add_argument("--batch", type=int, default=8)
     ap.add_argument("--qoi", default="fluid_load_fraction_bs")
-    ap.add_argument("--criterion", choices=CRITERIA, default="width")
+    ap.add_argument("--criterion", choices=CRITERIA, default="eigf")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--sample-timeout", type=float, default=600.0)
     ap.add_argument("--run-dir", default="/tmp/adaptive.run")

@@ -42,7 +42,7 @@ def test_picks_are_the_widest_intervals_given_the_earlier_picks(clean):
     from porosurrogate.surrogate.posterior import JITTER, matern52
 
     q = "peak_pressure"
-    out = propose(clean, q, 2, n_candidates=256)
+    out = propose(clean, q, 2, n_candidates=256, criterion="width")
     c = candidates(clean.bounds_, 256)
     m, s = clean.latent(c["kappa"], c["width"], c["speed"], [q])[q]
     widths = score(clean.transforms_[q], m, s)
@@ -66,12 +66,12 @@ def test_several_qois_count_alike(clean):
     lat = clean.latent(c["kappa"], c["width"], c["speed"], qs)
     w = [score(clean.transforms_[q], *lat[q]) for q in qs]
     total = w[0] / w[0].max() + w[1] / w[1].max()
-    out = propose(clean, qs, 1, n_candidates=256)
+    out = propose(clean, qs, 1, n_candidates=256, criterion="width")
     assert _where(c, out, 0) == int(np.argmax(total)) and out["score"][0] == pytest.approx(total.max())
 
 
 def test_batch_is_spread_and_scores_fall(clean):
-    out = propose(clean, "peak_pressure", 6, n_candidates=512)
+    out = propose(clean, "peak_pressure", 6, n_candidates=512, criterion="width")
     assert np.all(np.diff(out["score"]) <= 1e-12)  # conditioning only lowers the variance
     u = tf.features(out["kappa"], out["width"], out["speed"], clean.bounds_, "log")
     d = np.sqrt(((u[:, None] - u[None]) ** 2).sum(-1))
@@ -158,25 +158,26 @@ def test_unknown_criterion_is_one_line(clean):
         propose(clean, "total_load", 1, 64, criterion="nearest")
 
 
-def test_points_next_to_failures_are_not_proposed():
-    ds = synthetic_dataset(n=24)
-    fails = synthetic_dataset(n=24, failed=tuple(range(24)))  # same points, all failed
-    # a dataset whose failed samples cover a corner: extra failed rows there
+@pytest.mark.parametrize("criterion", ["eigf", "width", "ivr"])
+def test_points_next_to_failures_are_not_proposed(criterion):
+    """Failed samples where a criterion's first pick was keep its next batch away from there."""
     import xarray as xr
 
-    corner = fails.isel(sample=slice(0, 4)).copy()
-    corner["kappa"] = ("sample", np.full(4, 1e-12))
-    corner["width"] = ("sample", np.full(4, 8e-3))
-    corner["speed"] = ("sample", np.array([0.1, 0.2, 0.15, 0.12]))
-    merged = xr.concat([ds, corner], dim="sample")
-    merged.attrs = ds.attrs
+    ds = synthetic_dataset(n=24)
     m_ok = Surrogate(restarts=0, features="log").fit(ds)
+    a = propose(m_ok, "total_load", 8, 512, criterion=criterion)
+    fails = synthetic_dataset(n=24, failed=tuple(range(24)))  # same points, all failed
+    at = fails.isel(sample=slice(0, 4)).copy()  # four failed rows at (and beside) the first pick
+    at["kappa"] = ("sample", np.full(4, a["kappa"][0]))
+    at["width"] = ("sample", np.full(4, a["width"][0]))
+    at["speed"] = ("sample", a["speed"][0] * np.array([1.0, 1.1, 0.95, 1.05]))
+    merged = xr.concat([ds, at], dim="sample")
+    merged.attrs = ds.attrs
     m_fail = Surrogate(restarts=0, features="log").fit(merged)
+    b = propose(m_fail, "total_load", 8, 512, criterion=criterion)
     u = lambda o: tf.features(o["kappa"], o["width"], o["speed"], BOUNDS, "log")  # noqa: E731
-    far = lambda o: np.sqrt(((u(o) - [1.0, 1.0, 0.0]) ** 2).sum(-1))  # noqa: E731
-    a, b = propose(m_ok, "total_load", 8, 512), propose(m_fail, "total_load", 8, 512)
-    assert far(b).min() > 0.05
-    assert far(b).min() >= far(a).min()
+    far = np.sqrt(((u(b) - u(a)[0]) ** 2).sum(-1))
+    assert far.min() > 0.05
 
 
 def test_training_dataset_refits_to_the_same_model(small):

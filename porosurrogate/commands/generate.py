@@ -39,10 +39,10 @@ def add_arguments(p):
     p.add_argument("--qoi", nargs="+", default=["fluid_load_fraction_bs"], metavar="NAME",
                    help="with --adaptive: the QoI(s) whose uncertainty chooses the points (default "
                         "fluid_load_fraction_bs; several: each QoI's interval width normalised and summed)")
-    p.add_argument("--criterion", choices=CRITERIA, default="width",
+    p.add_argument("--criterion", choices=CRITERIA, default="eigf",
                    help="with --adaptive: width = largest 95 %% interval width, ivr = largest reduction of the "
                         "integrated variance over the design box, eigf = largest expected departure from the nearest "
-                        "observation (default width; docs/surrogate.md)")
+                        "observation (default eigf; docs/surrogate.md)")
     p.add_argument("--batch", type=int, default=8,
                    help="with --adaptive: points proposed and solved at once, then the model is refitted "
                         "(default 8)")

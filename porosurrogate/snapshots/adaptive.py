@@ -3,8 +3,8 @@
 Loop, ``n`` full-order solves in batches of ``batch``:
 
 1. propose a batch by the uncertainty of one QoI or several (``surrogate.acquisition.propose``,
-   criterion ``width``: largest 95 % interval width, ``ivr``: largest reduction of the
-   integrated variance, or ``eigf``: largest expected departure from the nearest observation;
+   criterion ``eigf`` (default): largest expected departure from the nearest observation,
+   ``width``: largest 95 % interval width, or ``ivr``: largest reduction of the integrated variance;
    greedy, spread out by conditioning on each pick);
 2. solve it with the campaign runner (``campaign.run_campaign``, one chain per point),
    each point started from the state of the nearest converged sample (unit cube of
@@ -106,11 +106,11 @@ def concat_datasets(parts: list, attrs: dict):
 def run_adaptive(surrogate, model, n: int, out: str, *, qoi="fluid_load_fraction_bs", batch: int = 8,
                  seed_datasets=(), run_dir: str | None = None, resume: bool = False, workers: int = 1,
                  sample_timeout: float | None = None, fields: bool = True, progress: bool = True,
-                 n_candidates: int = 2048, interference: float = 0.1e-3, criterion: str = "width"):
+                 n_candidates: int = 2048, interference: float = 0.1e-3, criterion: str = "eigf"):
     """Run ``n`` adaptive full-order solves (module docstring); returns (dataset, refitted surrogate, log).
 
     ``surrogate``: a fitted single-fidelity ``Surrogate`` of ``model``'s mesh level and FOM
-    source; ``qoi``: a QoI name or a list, ``criterion``: "width", "ivr" or "eigf" (``acquisition.propose``); ``seed_datasets``: campaign datasets with fields whose states start the solves;
+    source; ``qoi``: a QoI name or a list, ``criterion``: "eigf" (default), "width" or "ivr" (``acquisition.propose``); ``seed_datasets``: campaign datasets with fields whose states start the solves;
     ``log``: per batch the proposed points, their scores and the outcome."""
     from ..surrogate import Surrogate
     from ..surrogate.acquisition import propose

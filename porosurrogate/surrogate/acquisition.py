@@ -180,9 +180,9 @@ class _IntegratedVariance:
 CRITERIA = ("width", "ivr", "eigf")
 
 
-def propose(surrogate, qoi, batch: int, n_candidates: int = 2048, seed: int = 0, criterion: str = "width") -> dict:
+def propose(surrogate, qoi, batch: int, n_candidates: int = 2048, seed: int = 0, criterion: str = "eigf") -> dict:
     """A batch of ``batch`` design points for ``qoi`` (a QoI name or a list of them) by ``criterion``
-    (``"width"``, ``"ivr"`` or ``"eigf"``; module docstring).
+    (``"eigf"``, the default, ``"width"`` or ``"ivr"``; module docstring).
 
     Several QoIs: the score is the sum of each QoI's score divided by its largest value over
     the candidates before the batch (each QoI counts alike).  Derived QoIs (fluid/solid
