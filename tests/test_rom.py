@@ -196,6 +196,7 @@ def test_lagged_cells_tangent_reaches_the_plain_newton_root(rom):
     """The terms' reduced residuals and tangents sum to the operator's; reduced Newton with the
     cells' tangent lagged lands on the root of plain Newton (the residual is always exact) and
     evaluates the cells' tangent less often."""
+    from porosurrogate.rom.reduced import ReducedOperator
     from porosurrogate.rom.solve import reduced_newton
 
     k, w, om = 2e-15, 4.1e-3, 1.3
@@ -211,6 +212,9 @@ def test_lagged_cells_tangent_reaches_the_plain_newton_root(rom):
     K_cells = parts["cells"][1]
     np.testing.assert_array_equal(single[0], parts["cells"][0])
     assert 0 < np.abs(single[1] - K_cells).max() <= 1e-5 * np.abs(K_cells).max()
+    dense = ReducedOperator(op.sampled, op.V, op.weights)  # V treated as dense: the same in single
+    np.testing.assert_allclose(dense.evaluate_terms(q0, ["cells"], lagged_single=True)["cells"][1], single[1],
+                               rtol=0, atol=1e-5 * np.abs(K_cells).max())
     # the state V q is reused only for the same coordinates, also after an in-place change of q
     q = q0.copy()
     op.evaluate(q, want_matrix=False)

@@ -113,6 +113,9 @@ class ReducedOperator:
             n, m, rr = Ve.shape
             V2 = Ve.reshape(n * m, rr)
             r += V2.T @ Re.reshape(n * m)
+            if Ke is not None and single:
+                Ve, Ke = self._single_bases(name), Ke.astype(np.float32)
+                V2 = Ve.reshape(n * m, rr)
             if Ke is not None:
                 K += V2.T @ np.matmul(Ke, Ve).reshape(n * m, rr)
             return r, K
