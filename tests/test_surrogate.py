@@ -371,9 +371,16 @@ def _same_file(a_path, b_path):
 def test_shipped_coarse_model_is_train_gp_of_the_shipped_dataset(tmp_path):
     """The shipped coarse model file is what ``train-gp`` writes from the shipped training set
     with the default settings: same variables (to round-off) and the same metadata."""
-    out = tmp_path / "refit.nc"
-    assert main(["train-gp", "--dataset", *TRAIN_SHIPPED, "--out", str(out), "--quiet"]) == 0
+    out, js = tmp_path / "refit.nc", tmp_path / "fit.json"
+    assert main(["train-gp", "--dataset", *TRAIN_SHIPPED, "--out", str(out), "--json", str(js), "--quiet"]) == 0
     _same_file(COARSE_MODEL, out)
+    # the leave-one-out amplitude: reported, never below 1, and the scaled GP's own LOO scale is 1
+    scale = json.load(open(js))["variance_scale"]
+    model = Surrogate.load(str(out))
+    assert scale == pytest.approx(model.variance_scale_) and min(scale.values()) >= 1.0 and max(scale.values()) > 1.0
+    for q, lam in scale.items():
+        loo = model.posteriors_[q].loo_variance_scale()
+        assert loo == pytest.approx(1.0, rel=1e-6) if lam > 1 else loo <= 1.0 + 1e-9, (q, lam, loo)
 
 
 def test_shipped_default_model_is_the_multifidelity_train_gp(tmp_path):

@@ -55,6 +55,7 @@ def run(args) -> int:
         "features": model.features_, "fit_time": fit_time, "transforms": model.transforms_,
         "length_scale": {q: p.length_scale.tolist() for q, p in model.posteriors_.items()},
         "noise": {q: p.noise for q, p in model.posteriors_.items()},
+        "variance_scale": model.variance_scale_,
         "log_marginal_likelihood": model.log_marginal_likelihood_,
         "feature_log_marginal_likelihood": getattr(model, "feature_log_marginal_likelihood_", None),
     }
