@@ -38,7 +38,7 @@ def add_arguments(p):
                         "batches of --batch (docs/surrogate.md); writes only the new samples")
     p.add_argument("--qoi", nargs="+", default=["fluid_load_fraction_bs"], metavar="NAME",
                    help="with --adaptive: the QoI(s) whose uncertainty chooses the points (default "
-                        "fluid_load_fraction_bs; several: each QoI's interval width normalised and summed)")
+                        "fluid_load_fraction_bs; several: each QoI's score normalised and summed)")
     p.add_argument("--criterion", choices=CRITERIA, default="eigf",
                    help="with --adaptive: width = largest 95 %% interval width, ivr = largest reduction of the "
                         "integrated variance over the design box, eigf = largest expected departure from the nearest "
