@@ -392,6 +392,9 @@ def test_shipped_default_model_is_the_multifidelity_train_gp(tmp_path):
     _same_file(DEFAULT_MODEL, out)
     model = Surrogate.load(DEFAULT_MODEL)
     assert model.kind == "gp-mf" and model.mesh_level_ == "default" and model.low_mesh_level_ == "coarse"
+    resaved = tmp_path / "resaved.nc"  # a loaded model saves to the same file
+    model.save(str(resaved))
+    _same_file(DEFAULT_MODEL, resaved)
 
 
 # ----------------------------------------------------------------------------- multi-fidelity

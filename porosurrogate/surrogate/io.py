@@ -203,6 +203,7 @@ def load_surrogate(path: str):
                                      f"{sorted(nc.groups)}")
             low = Surrogate()
             _read_gp(nc["low"], path, low, where=" (group low)")
+            low.fom_source_sha256_ = str(attrs.get("low_fom_source_sha256", "unrecorded"))
             model = MultiFidelitySurrogate()
             model.low_ = low
             high = nc["high"]
