@@ -57,7 +57,7 @@ def reduced_newton(operator, q0: np.ndarray, atol: float = 1e-9, xtol: float = 1
             raise ConvergenceError(f"{label}: reduced Newton did not converge in {max_iter} iterations "
                                    f"(residual {hist[-1]:.3e})", hist)
         current = K_lag is None or (len(hist) > 1 and hist[-1] > refresh * hist[-2])
-        parts = operator.evaluate_terms(q, names if current else fresh, lagged_single=lagged_single and bool(lagged) and refresh > 0)
+        parts = operator.evaluate_terms(q, names if current else fresh, lagged_single=lagged_single and refresh > 0)
         if current:
             K_lag = sum((parts[n][1] for n in lagged if n in parts), np.zeros((q.size, q.size)))
             tangents += 1

@@ -52,7 +52,7 @@ import numpy as np
 
 from ..params import ParameterError
 from . import transforms as tf
-from .posterior import JITTER, matern52
+from .posterior import JITTER, matern52, squared_distances
 
 
 def candidates(bounds: dict, n: int = 2048, seed: int = 0) -> dict:
@@ -79,6 +79,15 @@ def _candidate_and_failed_features(surrogate, qoi: str, cand: dict) -> tuple[np.
     """The QoI's unit-cube features of the candidates and of the surrogate's failed samples."""
     feat, failed = surrogate.features_[qoi], surrogate.failed_inputs_
     return tuple(tf.features(d["kappa"], d["width"], d["speed"], surrogate.bounds_, feat) for d in (cand, failed))
+
+
+def _output_gain(kind: str, latent_mean: np.ndarray) -> np.ndarray:
+    """Delta-method factor g from latent to output spread: f(1 − f) with f = T⁻¹(m) for the logit,
+    1 for the log (relative spread) and the identity."""
+    if kind == "logit":
+        f = tf.inverse(kind, latent_mean)
+        return f * (1.0 - f)
+    return np.ones_like(latent_mean)
 
 
 def _covariance(post, A: np.ndarray, VA: np.ndarray, B: np.ndarray, VB: np.ndarray) -> np.ndarray:
@@ -127,20 +136,23 @@ class _GlobalFit(_Uncertainty):
         observed = surrogate.train_features(surrogate.features_[qoi]) / ell
         z_observed = tf.forward(self.kind, surrogate.train_outputs_[qoi])
         fixed_mean = self.post.z_mean + self.post.z_std * self.post.standardised(self.fixed_X)[0]
-        self.P = np.vstack([observed, self.fixed_X / ell])  # points with a value, scaled by ℓ
-        self.zP = np.concatenate([z_observed, fixed_mean])
-        if self.kind == "logit":
-            f = tf.inverse(self.kind, self.mean)
-            self.gain = f * (1.0 - f)
-        else:
-            self.gain = np.ones_like(self.mean)
+        P = np.vstack([observed, self.fixed_X / ell])  # points with a value, scaled by ℓ
+        d2 = squared_distances(self.Xs, P)
+        j = np.argmin(d2, axis=1)
+        # nearest of the training and failed samples, once; the picks are compared in ``score``
+        self.d2_nearest = d2[np.arange(len(j)), j]
+        self.z_nearest = np.concatenate([z_observed, fixed_mean])[j]
+        self.gain = _output_gain(self.kind, self.mean)
 
     def score(self, picks: list) -> np.ndarray:
-        P, zP = np.vstack([self.P, self.Xs[picks]]), np.concatenate([self.zP, self.mean[picks]])
-        d2 = (self.Xs * self.Xs).sum(1)[:, None] + (P * P).sum(1)[None, :] - 2.0 * self.Xs @ P.T
-        nearest = np.argmin(d2, axis=1)
+        z_nn = self.z_nearest
+        if picks:
+            d2 = squared_distances(self.Xs, self.Xs[picks])
+            j = np.argmin(d2, axis=1)
+            closer = d2[np.arange(len(j)), j] < self.d2_nearest
+            z_nn = np.where(closer, self.mean[picks][j], z_nn)
         s = self.latent_std(picks)
-        return 2.0 * tf.Z95 * self.gain * np.sqrt((self.mean - zP[nearest]) ** 2 + s * s)
+        return 2.0 * tf.Z95 * self.gain * np.sqrt((self.mean - z_nn) ** 2 + s * s)
 
 
 class _IntegratedVariance:
@@ -153,10 +165,7 @@ class _IntegratedVariance:
         self.n = len(cand["kappa"])
         self.noise = post.noise + JITTER
         self.C = _covariance(post, X, V, X, V)
-        g = np.ones(self.n)
-        if kind == "logit":
-            f = tf.inverse(kind, post.z_mean + post.z_std * mean[:self.n])
-            g = f * (1.0 - f)
+        g = _output_gain(kind, post.z_mean + post.z_std * mean[:self.n])
         self.g2 = np.zeros(len(X))
         self.g2[:n_integration] = g[:n_integration] ** 2
         self.total = float(self.g2 @ self.C.diagonal())

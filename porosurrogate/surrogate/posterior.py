@@ -40,10 +40,14 @@ SQRT5 = np.sqrt(5.0)
 JITTER = 1e-10  # ε: scikit-learn's ``alpha``, added to the diagonal of the standardised K(X, X)
 
 
+def squared_distances(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(n, m) squared Euclidean distances between the rows of a (n, d) and b (m, d)."""
+    return (a * a).sum(1)[:, None] + (b * b).sum(1)[None, :] - 2.0 * a @ b.T
+
+
 def matern52(A: np.ndarray, B: np.ndarray, length_scale: np.ndarray) -> np.ndarray:
     """Matérn-5/2 correlation between the rows of A (n, d) and B (m, d)."""
-    a, b = A / length_scale, B / length_scale
-    return matern52_of_squared_distance((a * a).sum(1)[:, None] + (b * b).sum(1)[None, :] - 2.0 * a @ b.T)
+    return matern52_of_squared_distance(squared_distances(A / length_scale, B / length_scale))
 
 
 def matern52_of_squared_distance(d2: np.ndarray) -> np.ndarray:
