@@ -1,10 +1,11 @@
 """How the surrogate's test error falls with the number of training samples, and how many
 samples issue 13's targets would take at that rate.
 
-    python bench/learning_curve.py [--train datasets/bearing_train.nc] [--test datasets/bearing_test.nc]
-                                   [--sizes 16,32,64,128] [--extra datasets/bearing_adaptive.nc ...]
+    python bench/learning_curve.py [--train datasets/bearing_train.nc ...] [--test datasets/bearing_test.nc]
+                                   [--sizes 16,32,64,128,256,384] [--extra datasets/bearing_adaptive.nc ...]
 
-The training sets are the leading n points of the Sobol' training design (each prefix of a
+The training sets are the leading n points of the Sobol' training design (several ``--train``
+files are one design in the order given: a Sobol' sequence continued by a later campaign) (each prefix of a
 scrambled Sobol' sequence whose length is a power of two is itself a balanced design), the
 failed ones among them dropped; ``--extra`` adds the given datasets to the largest prefix as
 one more row (the shipped coarse model's data).  Every row is fitted with the shipped settings
@@ -68,14 +69,15 @@ def fitted_row(name, data, test, idx):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--train", default=os.path.join(ROOT, "datasets", "bearing_train.nc"))
+    ap.add_argument("--train", nargs="+", default=[os.path.join(ROOT, "datasets", f)
+                                                   for f in ("bearing_train.nc", "bearing_train_ext.nc")])
     ap.add_argument("--test", default=os.path.join(ROOT, "datasets", "bearing_test.nc"))
-    ap.add_argument("--sizes", default="16,32,64,128")
+    ap.add_argument("--sizes", default="16,32,64,128,256,384")
     ap.add_argument("--extra", nargs="*", default=[os.path.join(ROOT, "datasets", f)
                                                     for f in ("bearing_adaptive.nc", "bearing_adaptive_2.nc")])
     args = ap.parse_args(argv)
 
-    train, test = open_dataset(args.train), open_dataset(args.test)
+    train, test = merge([open_dataset(p) for p in args.train]), open_dataset(args.test)
     idx = converged(test)
     sizes = [int(s) for s in args.sizes.split(",")]
     rows = [fitted_row(f"Sobol' first {n}", train.isel(sample=slice(0, n)), test, idx) for n in sizes]

@@ -3,13 +3,14 @@ plain baselines on the same test set, in one process.
 
     python bench/surrogate.py [--train TRAIN.nc ...] [--test datasets/bearing_test.nc]
 
-(default training data: the shipped coarse model's, ``bearing_train.nc`` and the two adaptive sets)
+(default training data: the shipped coarse model's, ``bearing_train.nc`` and ``bearing_train_ext.nc``)
 
 Speed table: one single-point query (median of 200; of the model fitted here and of the shipped
 multi-fidelity model that `query` answers from), a 100 x 100 map (median of 5), a fit on
-the training set (default settings), and `porosurrogate query` from the shell (median of 5
-wall times, with the time of `import numpy` in a fresh interpreter as the same-machine
-baseline).  Accuracy table: median / max relative error and 95 % coverage per QoI for
+the first 128 samples (issue 13's size) and on all of them (default settings), and
+`porosurrogate query` from the shell, with the default model and with the shipped coarse model
+(median of 5 wall times, with the time of `import numpy` in a fresh interpreter as the
+same-machine baseline).  Accuracy table: median / max relative error and 95 % coverage per QoI for
 
 - ours: the shipped settings (per-QoI Matérn-5/2 ARD + white noise, log/logit outputs, per QoI
   the feature set of largest marginal likelihood);
@@ -35,15 +36,14 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
 from porosurrogate.snapshots.store import open_dataset  # noqa: E402
-from porosurrogate.surrogate import REGRESSED, Surrogate  # noqa: E402
+from porosurrogate.surrogate import COARSE_MODEL, REGRESSED, Surrogate  # noqa: E402
 from porosurrogate.surrogate import transforms as tf  # noqa: E402
 from porosurrogate.surrogate.gp import merge  # noqa: E402
 from porosurrogate.surrogate.maps import design_map  # noqa: E402
 from porosurrogate.validate import converged, predictions_at, qoi_errors  # noqa: E402
 
 # the shipped coarse model's training data (datasets/README.md, "The shipped surrogates")
-SHIPPED_COARSE = [os.path.join(ROOT, "datasets", f) for f in ("bearing_train.nc", "bearing_adaptive.nc",
-                                                               "bearing_adaptive_2.nc")]
+SHIPPED_COARSE = [os.path.join(ROOT, "datasets", f) for f in ("bearing_train.nc", "bearing_train_ext.nc")]
 
 KEY = ["fluid_load_bs", "solid_load_bs", "fluid_load_ls", "solid_load_ls", "total_load", "peak_pressure",
        "fluid_load_fraction_bs", "fluid_load_fraction_ls", "peak_von_mises", "min_gap",
@@ -134,8 +134,10 @@ def main():
     train, test = merge([open_dataset(p) for p in args.train]), open_dataset(args.test)
 
     # ------------------------------------------------------------------ speed
-    fit_time = median_time(lambda: Surrogate().fit(train), 1)
+    t0 = time.perf_counter()
     model = Surrogate().fit(train)
+    fit_time = time.perf_counter() - t0
+    fit_128 = median_time(lambda: Surrogate().fit(train.isel(sample=slice(0, 128))), 1)  # issue 13's size
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         q1 = median_time(lambda: model.predict(1e-15, 3.5e-3, 1.0), 200)
@@ -145,14 +147,18 @@ def main():
     exe = os.path.join(os.path.dirname(sys.executable), "porosurrogate")
     numpy_t = shell_time([sys.executable, "-c", "import numpy"])
     query_t = shell_time([exe, "query", "--kappa", "1e-15", "--width", "3.5e-3", "--speed", "1", "--quiet"])
+    query_coarse_t = shell_time([exe, "query", "--model", COARSE_MODEL, "--kappa", "1e-15", "--width", "3.5e-3",
+                                 "--speed", "1", "--quiet"])
     print(f"speed ({model.n_train} training samples; same process / same machine)")
     print(f"| {'measure':<44} | {'median':>10} | {'target':>8} |")
     print(f"|{'-' * 46}|{'-' * 12}|{'-' * 10}|")
     for name, t, target in (("one query, in process (all 12 QoIs)", q1, 2e-3),
                             ("the same, shipped multi-fidelity model", q_mf, 2e-3),
                             ("100 x 100 map, in process (2 QoIs + flags)", map_t, 1.0),
-                            ("fit on the training set (auto, 5 restarts)", fit_time, 60.0),
+                            ("fit on the first 128 samples (auto, 5 restarts)", fit_128, 60.0),
+                            (f"fit on all {model.n_train} (auto, 5 restarts)", fit_time, float("nan")),
                             ("`porosurrogate query` from the shell", query_t, 1.5),
+                            ("the same with --model bearing_gp.nc", query_coarse_t, 1.5),
                             ("`python -c 'import numpy'` (baseline)", numpy_t, float("nan"))):
         shown = f"{target:>7.3g}s" if np.isfinite(target) else f"{'-':>8}"
         print(f"| {name:<44} | {t:>9.4g}s | {shown} |")

@@ -221,12 +221,17 @@ def test_design_is_required_without_adaptive(tmp_path, capsys):
     assert "--design is required" in capsys.readouterr().err
 
 
-def test_adaptive_cli_solves_one_point_from_the_nearest_training_state(tmp_path):
+def test_adaptive_cli_solves_one_point_from_the_nearest_training_state(tmp_path, monkeypatch):
     """One real coarse bearing solve at the shipped model's most uncertain point, started from
-    the nearest training sample's state; the new dataset extends the training set."""
+    the nearest training sample's state; the new dataset extends the training set.  The command
+    writes the samples only: no surrogate is fitted after its last batch."""
     from porosurrogate.snapshots.store import open_dataset
     from porosurrogate.surrogate.gp import merge
 
+    def no_fit(self, *args, **kwargs):
+        raise AssertionError("generate --adaptive refitted the surrogate after its last batch")
+
+    monkeypatch.setattr(Surrogate, "fit", no_fit)
     out = tmp_path / "more.nc"
     rc = main(["generate", "--adaptive", "--model", SHIPPED, "--n", "1", "--batch", "1", "--mesh", "coarse",
                "--no-fields", "--seed-from", TRAIN, "--sample-timeout", "300", "--out", str(out),

@@ -21,9 +21,9 @@ from porosurrogate.surrogate.posterior import Posterior
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TRAIN = os.path.join(ROOT, "datasets", "bearing_train.nc")
-# the shipped coarse model's training data: the Sobol' set and the two adaptive sets (datasets/README.md);
-# the multi-fidelity model's coarse level is the Sobol' set alone (docs/surrogate.md, "Shipped models")
-TRAIN_SHIPPED = [TRAIN] + [os.path.join(ROOT, "datasets", f) for f in ("bearing_adaptive.nc", "bearing_adaptive_2.nc")]
+# the shipped coarse model's training data: the first 384 points of the Sobol' sequence, in two campaigns
+# (datasets/README.md); the multi-fidelity model's coarse level is the first 128 alone (docs/surrogate.md)
+TRAIN_SHIPPED = [TRAIN, os.path.join(ROOT, "datasets", "bearing_train_ext.nc")]
 TRAIN_DEFAULT = os.path.join(ROOT, "datasets", "bearing_default_train.nc")
 BOUNDS = {"kappa": (1e-17, 1e-12), "width": (1.5e-3, 8e-3), "speed": (0.1, 10.0)}
 
@@ -378,9 +378,11 @@ def test_shipped_coarse_model_is_train_gp_of_the_shipped_dataset(tmp_path):
     scale = json.load(open(js))["variance_scale"]
     model = Surrogate.load(str(out))
     assert scale == pytest.approx(model.variance_scale_) and min(scale.values()) >= 1.0 and max(scale.values()) > 1.0
+    # (1 up to the jitter ε = 1e-10, which the scaling keeps: a relative departure ~(λ − 1) ε / σ²_n,
+    # 3e-6 for the peak von Mises stress, whose σ²_n is 4e-6)
     for q, lam in scale.items():
         loo = model.posteriors_[q].loo_variance_scale()
-        assert loo == pytest.approx(1.0, rel=1e-6) if lam > 1 else loo <= 1.0 + 1e-9, (q, lam, loo)
+        assert loo == pytest.approx(1.0, rel=1e-5) if lam > 1 else loo <= 1.0 + 1e-9, (q, lam, loo)
 
 
 def test_shipped_default_model_is_the_multifidelity_train_gp(tmp_path):

@@ -138,7 +138,7 @@ def _run_adaptive(args, run_dir: str) -> int:
                               criterion=args.criterion,
                               run_dir=run_dir, resume=args.resume, workers=args.workers,
                               sample_timeout=args.sample_timeout, fields=args.fields, progress=not args.quiet,
-                              interference=float(args.interference))
+                              interference=float(args.interference), refit_last=False)
     info = summary(ds, args.out)
     if args.json:
         write_json(args.json, {"adaptive": {"model": args.model, "qoi": args.qoi, "criterion": args.criterion,

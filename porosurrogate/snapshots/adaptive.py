@@ -11,7 +11,9 @@ Loop, ``n`` full-order solves in batches of ``batch``:
    log₁₀κ, w, log₁₀Ω) among the seed datasets' samples (which need fields) and the
    points solved so far; a point without such a neighbour starts cold;
 3. refit the surrogate (same settings) on its own training data plus every new sample,
-   failed ones included (they mark holes and are not proposed again).
+   failed ones included (they mark holes and are not proposed again); after the last batch
+   only if the caller wants the refitted model (``refit_last``; ``generate --adaptive`` writes
+   the samples alone, and a user refits with ``train-gp``).
 
 Each batch is a campaign of its own in ``run_dir/batch-NN`` (resumable: the proposals are
 deterministic, so a resumed run proposes the same points); the new samples of all batches
@@ -106,8 +108,10 @@ def concat_datasets(parts: list, attrs: dict):
 def run_adaptive(surrogate, model, n: int, out: str, *, qoi="fluid_load_fraction_bs", batch: int = 8,
                  seed_datasets=(), run_dir: str | None = None, resume: bool = False, workers: int = 1,
                  sample_timeout: float | None = None, fields: bool = True, progress: bool = True,
-                 n_candidates: int = 2048, interference: float = 0.1e-3, criterion: str = "eigf"):
-    """Run ``n`` adaptive full-order solves (module docstring); returns (dataset, refitted surrogate, log).
+                 n_candidates: int = 2048, interference: float = 0.1e-3, criterion: str = "eigf",
+                 refit_last: bool = True):
+    """Run ``n`` adaptive full-order solves (module docstring); returns (dataset, refitted surrogate, log),
+    the surrogate None when ``refit_last`` is False (the fit on every sample is skipped).
 
     ``surrogate``: a fitted single-fidelity ``Surrogate`` of ``model``'s mesh level and FOM
     source; ``qoi``: a QoI name or a list, ``criterion``: "eigf" (default), "width" or "ivr" (``acquisition.propose``); ``seed_datasets``: campaign datasets with fields whose states start the solves;
@@ -171,7 +175,10 @@ def run_adaptive(surrogate, model, n: int, out: str, *, qoi="fluid_load_fraction
         status = np.asarray(part["status"].values)
         log.append({"batch": b, "points": [{**design.point(i), "score": float(pts["score"][i]),
                                             "status": int(status[i])} for i in range(size)]})
-        current = Surrogate(**settings).fit(merge([base] + parts))
+        if done < int(n) or refit_last:
+            current = Surrogate(**settings).fit(merge([base] + parts))
+        else:
+            current = None
     attrs = {"design_kind": "adaptive", "design_seed": "none", "adaptive_qoi": label, "adaptive_criterion": criterion,
              "adaptive_batch": np.int32(batch)}
     for p in PARAMETERS:
