@@ -150,8 +150,8 @@ def main():
     query_coarse_t = shell_time([exe, "query", "--model", COARSE_MODEL, "--kappa", "1e-15", "--width", "3.5e-3",
                                  "--speed", "1", "--quiet"])
     print(f"speed ({model.n_train} training samples; same process / same machine)")
-    print(f"| {'measure':<44} | {'median':>10} | {'target':>8} |")
-    print(f"|{'-' * 46}|{'-' * 12}|{'-' * 10}|")
+    print(f"| {'measure':<48} | {'median':>10} | {'target':>8} |")
+    print(f"|{'-' * 50}|{'-' * 12}|{'-' * 10}|")
     for name, t, target in (("one query, in process (all 12 QoIs)", q1, 2e-3),
                             ("the same, shipped multi-fidelity model", q_mf, 2e-3),
                             ("100 x 100 map, in process (2 QoIs + flags)", map_t, 1.0),
@@ -161,7 +161,7 @@ def main():
                             ("the same with --model bearing_gp.nc", query_coarse_t, 1.5),
                             ("`python -c 'import numpy'` (baseline)", numpy_t, float("nan"))):
         shown = f"{target:>7.3g}s" if np.isfinite(target) else f"{'-':>8}"
-        print(f"| {name:<44} | {t:>9.4g}s | {shown} |")
+        print(f"| {name:<48} | {t:>9.4g}s | {shown} |")
     print(f"shell query / numpy import = {query_t / numpy_t:.2f}")
 
     # ------------------------------------------------------------------ accuracy
