@@ -368,6 +368,40 @@ def _same_file(a_path, b_path):
         np.testing.assert_allclose(b[q]["mean"], a[q]["mean"], rtol=1e-6)
 
 
+def test_shipped_coarse_model_holds_the_shipped_data_and_refits_its_fraction():
+    """The default suite's check of the shipped coarse model (the whole refit, ~3 min on 380
+    samples, is the slow test below): its stored training data are the regressed values of the
+    shipped datasets exactly, and one QoI, the BS fluid load fraction, refits from them with the
+    recorded settings to the same feature choice, hyperparameters and leave-one-out amplitude."""
+    from porosurrogate.snapshots.store import open_dataset
+    from porosurrogate.surrogate.gp import PARAMETERS, fit_gp, fitted_posterior, merge, regressed_values
+
+    model = Surrogate.load(COARSE_MODEL)
+    data = merge([open_dataset(p) for p in TRAIN_SHIPPED])
+    status = np.asarray(data["status"].values)
+    ok = status == 0
+    assert model.n_train == int(ok.sum()) and model.restarts == 5 and model.seed == 0
+    for p in PARAMETERS:
+        np.testing.assert_array_equal(model.train_inputs_[p], np.asarray(data[p].values, float)[ok])
+        np.testing.assert_array_equal(model.failed_inputs_[p], np.asarray(data[p].values, float)[status == 1])
+    for q in REGRESSED:
+        np.testing.assert_array_equal(model.train_outputs_[q], regressed_values(data, q, ok), err_msg=q)
+    q = "fluid_load_fraction_bs"
+    i = list(REGRESSED).index(q)
+    z = tf.forward(model.transforms_[q], regressed_values(data, q, ok))
+    X = {f: model.train_features(f) for f in tf.FEATURES}
+    single = {f: fit_gp(X[f], z, 0, model.seed + i).log_marginal_likelihood_value_ for f in tf.FEATURES}
+    best = max(single, key=single.get)
+    assert best == model.features_[q]
+    post, lam = fitted_posterior(fit_gp(X[best], z, model.restarts, model.seed + i), X[best])
+    shipped = model.posteriors_[q]
+    assert lam == pytest.approx(model.variance_scale_[q], rel=2e-3)
+    np.testing.assert_allclose(post.length_scale, shipped.length_scale, rtol=2e-3)
+    assert post.constant == pytest.approx(shipped.constant, rel=2e-3)
+    np.testing.assert_allclose(post.alpha, shipped.alpha, rtol=2e-3, atol=1e-4 * np.abs(shipped.alpha).max())
+
+
+@pytest.mark.slow
 def test_shipped_coarse_model_is_train_gp_of_the_shipped_dataset(tmp_path):
     """The shipped coarse model file is what ``train-gp`` writes from the shipped training set
     with the default settings: same variables (to round-off) and the same metadata."""
