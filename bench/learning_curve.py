@@ -4,9 +4,9 @@ samples issue 13's targets would take at that rate.
     python bench/learning_curve.py [--train datasets/bearing_train.nc ...] [--test datasets/bearing_test.nc]
                                    [--sizes 16,32,64,128,256,384] [--extra datasets/bearing_adaptive.nc ...]
 
-The training sets are the leading n points of the Sobol' training design (several ``--train``
-files are one design in the order given: a Sobol' sequence continued by a later campaign) (each prefix of a
-scrambled Sobol' sequence whose length is a power of two is itself a balanced design), the
+The training sets are the leading n points of the Sobol' training design (each prefix of a
+scrambled Sobol' sequence whose length is a power of two is itself a balanced design; several
+``--train`` files are one design in the order given, a sequence continued by a later campaign), the
 failed ones among them dropped; ``--extra`` adds the given datasets to the largest prefix as
 one more row (the shipped coarse model's data).  Every row is fitted with the shipped settings
 (``Surrogate()``: per-QoI features, 5 restarts) in this process and scored on the converged

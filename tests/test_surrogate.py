@@ -374,7 +374,7 @@ def test_shipped_coarse_model_holds_the_shipped_data_and_refits_its_fraction():
     shipped datasets exactly, and one QoI, the BS fluid load fraction, refits from them with the
     recorded settings to the same feature choice, hyperparameters and leave-one-out amplitude."""
     from porosurrogate.snapshots.store import open_dataset
-    from porosurrogate.surrogate.gp import PARAMETERS, fit_gp, fitted_posterior, merge, regressed_values
+    from porosurrogate.surrogate.gp import PARAMETERS, choose_and_fit, fitted_posterior, merge, regressed_values
 
     model = Surrogate.load(COARSE_MODEL)
     data = merge([open_dataset(p) for p in TRAIN_SHIPPED])
@@ -390,10 +390,9 @@ def test_shipped_coarse_model_holds_the_shipped_data_and_refits_its_fraction():
     i = list(REGRESSED).index(q)
     z = tf.forward(model.transforms_[q], regressed_values(data, q, ok))
     X = {f: model.train_features(f) for f in tf.FEATURES}
-    single = {f: fit_gp(X[f], z, 0, model.seed + i).log_marginal_likelihood_value_ for f in tf.FEATURES}
-    best = max(single, key=single.get)
+    best, fits = choose_and_fit(X, z, model.restarts, model.seed + i)
     assert best == model.features_[q]
-    post, lam = fitted_posterior(fit_gp(X[best], z, model.restarts, model.seed + i), X[best])
+    post, lam = fitted_posterior(fits[best], X[best])
     shipped = model.posteriors_[q]
     assert lam == pytest.approx(model.variance_scale_[q], rel=2e-3)
     np.testing.assert_allclose(post.length_scale, shipped.length_scale, rtol=2e-3)

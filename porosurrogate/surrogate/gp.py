@@ -59,6 +59,17 @@ def fit_gp(X: np.ndarray, z: np.ndarray, restarts: int, seed: int):
         return gpr.fit(X, z)
 
 
+def choose_and_fit(X: dict, z: np.ndarray, restarts: int, seed: int):
+    """(best, fits): one QoI's GP on each feature set of ``X`` {name: (n, 3) features} from the
+    initial hyperparameters, the set of the largest log marginal likelihood, refitted with the
+    restarts; ``fits`` {name: fitted regressor}, ``fits[best]`` the one kept."""
+    fits = {f: fit_gp(X[f], z, 0, seed) for f in X}
+    best = max(X, key=lambda f: fits[f].log_marginal_likelihood_value_)
+    if restarts:
+        fits[best] = fit_gp(X[best], z, restarts, seed)
+    return best, fits
+
+
 def fitted_posterior(gpr, X: np.ndarray) -> tuple[Posterior, float]:
     """(the ``Posterior`` of a fitted regressor with its amplitude multiplied by λ = max(1, λ_LOO),
     λ): widened where the leave-one-out residuals say the maximum-likelihood intervals are too
@@ -180,11 +191,7 @@ class Surrogate:
             y = regressed_values(dataset, q, ok)
             kind = tf.choose_transform(y, REGRESSED[q])
             z = tf.forward(kind, y)
-            # choose the feature set on single-start fits, then refit it with the restarts
-            fits = {f: fit_gp(X[f], z, 0, self.seed + i) for f in candidates}
-            best = max(candidates, key=lambda f: fits[f].log_marginal_likelihood_value_)
-            if self.restarts:
-                fits[best] = fit_gp(X[best], z, self.restarts, self.seed + i)
+            best, fits = choose_and_fit(X, z, self.restarts, self.seed + i)
             self.train_outputs_[q] = y
             self.transforms_[q] = kind
             self.features_[q] = best
