@@ -205,6 +205,7 @@ def test_seed_pool_returns_the_nearest_state():
     (["--n", "2", "--mesh", "default"], "differs from the model's training mesh level"),
     (["--n", "2", "--qoi", "total_load", "nonsense"], "unknown QoI"),
     (["--n", "x"], "needs --n N, an integer"),
+    (["--n", "2", "--skip", "4"], "--skip is not used with --adaptive"),
 ])
 def test_adaptive_cli_errors(argv, needle, tmp_path, capsys):
     base = ["generate", "--adaptive", "--model", SHIPPED, "--out", str(tmp_path / "m.nc"), "--quiet"]

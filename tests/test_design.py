@@ -1,6 +1,8 @@
 """Designs: reproducibility, bounds and scales, stratification, CSV input, continuation chains."""
 
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -94,7 +96,35 @@ def test_csv_points(tmp_path):
 def test_design_dict_round_trip():
     d = dz.lhs(5, seed=2)
     e = dz.Design.from_dict(d.to_dict())
-    assert e.fingerprint() == d.fingerprint() and e.kind == "lhs" and e.seed == 2
+    assert e.fingerprint() == d.fingerprint() and e.kind == "lhs" and e.seed == 2 and e.skip == 0
+    d = dz.sobol(3, seed=4, skip=5)
+    e = dz.Design.from_dict(d.to_dict())
+    assert e.fingerprint() == d.fingerprint() and e.skip == 5
+    old = {k: v for k, v in d.to_dict().items() if k != "skip"}  # campaign.json written before 'skip'
+    assert dz.Design.from_dict(old).skip == 0
+
+
+def test_sobol_skip_continues_the_sequence():
+    whole, rest = dz.sobol(12, seed=3), dz.sobol(7, seed=3, skip=5)
+    for name in ("kappa", "width", "speed"):
+        np.testing.assert_array_equal(getattr(rest, name), getattr(whole, name)[5:])
+    assert not np.array_equal(dz.sobol(7, seed=3).kappa, rest.kappa)
+    with pytest.raises(ParameterError, match="skip = 1.5 is out of range"):
+        dz.sobol(2, skip=1.5)
+    with pytest.raises(ParameterError, match="only allowed with design 'sobol'"):
+        dz.make_design("lhs", 4, skip=2)
+
+
+def test_shipped_sobol_extension_is_the_continued_sequence():
+    """bearing_train_ext.nc (run from a CSV before --skip existed) holds points 128-383 of the
+    training design's sequence: ``generate --design sobol --n 256 --seed 1 --skip 128``."""
+    import xarray as xr
+
+    root = Path(__file__).resolve().parents[1] / "datasets"
+    ext = dz.sobol(256, seed=1, skip=128)
+    with xr.open_dataset(root / "bearing_train_ext.nc") as ds:
+        for name in ("kappa", "width", "speed"):
+            np.testing.assert_array_equal(ds[name].values, getattr(ext, name))
 
 
 def _dist(d, i, j):

@@ -94,6 +94,8 @@ def test_sweep_bad_input(args, fragment, capsys, tmp_path):
     (["--design", "sobol", "--n", "4", "--chain-length", "0"], "--chain-length 0 is out of range"),
     (["--design", "sobol", "--n", "4", "--sample-timeout", "-1"], "sample timeout = -1 s is out of range"),
     (["--design", "sobol", "--n", "4", "--retry-failed"], "--retry-failed needs --resume"),
+    (["--design", "lhs", "--n", "4", "--skip", "8"], "--skip 8 is only used with --design sobol"),
+    (["--design", "sobol", "--n", "4", "--skip", "-1"], "skip = -1 is out of range: allowed integers >= 0"),
 ])
 def test_generate_bad_design_and_options(args, fragment, capsys, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)

@@ -25,6 +25,9 @@ def add_arguments(p):
                    help="number of samples (sobol, lhs); points per axis for grid (N or NKxNWxNS)")
     p.add_argument("--points", metavar="CSV", help="CSV with header kappa,width,speed (SI) for --design file")
     p.add_argument("--seed", type=int, default=0, help="random seed of sobol/lhs (default 0)")
+    p.add_argument("--skip", type=int, default=0, metavar="K",
+                   help="sobol only: start at point K of the sequence, so that --n N --skip K continues a "
+                        "campaign of K points with the same --seed (default 0)")
     p.add_argument("--bounds", action="append", default=[], metavar="NAME=LO:HI",
                    help="override a design range in SI units, e.g. kappa=1e-16:1e-13, width=2e-3:7e-3, "
                         "speed=0.1:10 (defaults: kappa 1e-17:1e-12 m^2, width 1.5e-3:8e-3 m, speed 0.1:10 rad/s)")
@@ -81,6 +84,8 @@ def _design(args):
     from ..snapshots import design as dz
 
     bounds = dz.parse_bounds(args.bounds)
+    if args.skip and args.design != "sobol":
+        raise ParameterError(f"--skip {args.skip} is only used with --design sobol")
     if args.design == "file":
         if args.n is not None:
             raise ParameterError("--n is not used with --design file (the points come from --points)")
@@ -93,7 +98,7 @@ def _design(args):
         n = int(args.n)
     except ValueError:
         raise ParameterError(f"--n {args.n!r} is not an integer") from None
-    return dz.make_design(args.design, n, bounds, args.seed)
+    return dz.make_design(args.design, n, bounds, args.seed, skip=args.skip)
 
 
 def _check_options(args) -> None:
@@ -106,7 +111,7 @@ def _check_options(args) -> None:
     if args.adaptive:
         if args.design is not None:
             raise ParameterError("--design is not used with --adaptive (the model chooses the points)")
-        for flag in ("points", "dask_workers", "scheduler", "param"):
+        for flag in ("points", "skip", "dask_workers", "scheduler", "param"):
             if getattr(args, flag):
                 raise ParameterError(f"--{flag.replace('_', '-')} is not used with --adaptive")
         if not args.model.endswith(".nc"):

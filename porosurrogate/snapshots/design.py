@@ -98,7 +98,8 @@ def parse_bounds(items) -> dict:
 @dataclass
 class Design:
     """A list of parameter points (SI).  ``kappa``, ``width``, ``speed`` are (n,) arrays;
-    ``interference`` [m] is the same for every sample (the bearing default 0.1 mm)."""
+    ``interference`` [m] is the same for every sample (the bearing default 0.1 mm); ``skip`` is
+    the number of leading points of the ``sobol`` sequence left out (0 otherwise)."""
 
     kappa: np.ndarray
     width: np.ndarray
@@ -107,6 +108,7 @@ class Design:
     seed: int | None = None
     bounds: dict = field(default_factory=lambda: dict(DEFAULT_BOUNDS))
     interference: float = 0.1e-3
+    skip: int = 0
 
     def __post_init__(self):
         self.kappa, self.width, self.speed = (np.asarray(a, float).ravel() for a in (self.kappa, self.width, self.speed))
@@ -122,7 +124,7 @@ class Design:
                 "interference": float(self.interference)}
 
     def to_dict(self) -> dict:
-        return {"kind": self.kind, "seed": self.seed, "interference": self.interference,
+        return {"kind": self.kind, "seed": self.seed, "skip": self.skip, "interference": self.interference,
                 "bounds": {k: list(v) for k, v in self.bounds.items()},
                 "kappa": self.kappa.tolist(), "width": self.width.tolist(), "speed": self.speed.tolist()}
 
@@ -130,7 +132,7 @@ class Design:
     def from_dict(cls, d: dict) -> "Design":
         return cls(np.array(d["kappa"]), np.array(d["width"]), np.array(d["speed"]), kind=d["kind"],
                    seed=d["seed"], bounds={k: tuple(v) for k, v in d["bounds"].items()},
-                   interference=d["interference"])
+                   interference=d["interference"], skip=d.get("skip", 0))
 
     def fingerprint(self) -> str:
         """SHA-256 of the points (exact float repr), to recognise the same design on resume."""
@@ -169,17 +171,24 @@ def _check_n(n) -> int:
     return int(n)
 
 
-def sobol(n: int, bounds: dict | None = None, seed: int | None = 0) -> Design:
-    """Scrambled Sobol' points (scipy.stats.qmc.Sobol); n need not be a power of two."""
+def sobol(n: int, bounds: dict | None = None, seed: int | None = 0, skip: int = 0) -> Design:
+    """Scrambled Sobol' points (scipy.stats.qmc.Sobol), points ``skip`` … ``skip + n − 1`` of the
+    sequence of ``seed``: ``sobol(n, b, s, skip=k)`` continues ``sobol(k, b, s)`` (the engine is
+    fast-forwarded), so a campaign can extend a Sobol' training set with the next points.  Neither
+    n nor skip need be a power of two."""
     from scipy.stats import qmc
 
     b = check_bounds(bounds)
     n = _check_n(n)
+    if int(skip) != skip or skip < 0:
+        raise ParameterError(f"skip = {skip} is out of range: allowed integers >= 0")
     eng = qmc.Sobol(d=3, scramble=True, seed=seed)
     with warnings.catch_warnings():  # balance properties need 2^m points; any n is still a valid design
         warnings.simplefilter("ignore", UserWarning)
+        if skip:  # fast_forward(0) overflows in scipy
+            eng.fast_forward(int(skip))
         u = eng.random(n)
-    return Design(**from_unit(u, b), kind="sobol", seed=seed, bounds=b)
+    return Design(**from_unit(u, b), kind="sobol", seed=seed, bounds=b, skip=int(skip))
 
 
 def lhs(n: int, bounds: dict | None = None, seed: int | None = 0) -> Design:
@@ -249,10 +258,13 @@ def from_csv(path: str, bounds: dict | None = None) -> Design:
     return Design(**cols, kind="file", seed=None, bounds=b)
 
 
-def make_design(kind: str, n=None, bounds=None, seed: int | None = 0, points: str | None = None) -> Design:
-    """Dispatch on ``kind`` (one of KINDS)."""
+def make_design(kind: str, n=None, bounds=None, seed: int | None = 0, points: str | None = None,
+                skip: int = 0) -> Design:
+    """Dispatch on ``kind`` (one of KINDS); ``skip`` is for ``sobol`` only."""
+    if skip and kind != "sobol":
+        raise ParameterError(f"skip = {skip} is only allowed with design 'sobol' (got {kind!r})")
     if kind == "sobol":
-        return sobol(n, bounds, seed)
+        return sobol(n, bounds, seed, skip)
     if kind == "lhs":
         return lhs(n, bounds, seed)
     if kind == "grid":

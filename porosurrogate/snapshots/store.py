@@ -285,6 +285,7 @@ def combine(run_dir: str, out: str | None = None, fields: bool | None = None):
         "schema": SCHEMA, "schema_version": np.int32(SCHEMA_VERSION), "package_version": __version__,
         "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
         "design_kind": d["kind"], "design_seed": "none" if d["seed"] is None else str(d["seed"]),
+        "design_skip": np.int32(d.get("skip", 0)),
         "fields": np.int32(want_fields), "Conventions": "CF-1.8",
         "fom_source_sha256": expected_source or "unrecorded",
         "mesh_sha256": info.get("mesh_fingerprint") or "unrecorded",
