@@ -3,7 +3,8 @@ plain baselines on the same test set, in one process.
 
     python bench/surrogate.py [--train TRAIN.nc ...] [--test datasets/bearing_test.nc]
 
-(default training data: the shipped coarse model's, ``bearing_train.nc`` and ``bearing_train_ext.nc``)
+(default training data: the shipped coarse model's, ``bearing_train.nc``, ``bearing_train_ext.nc`` and
+``bearing_train_ext2.nc``)
 
 Speed table: one single-point query (median of 200; of the model fitted here and of the shipped
 multi-fidelity model that `query` answers from), a 100 x 100 map (median of 5), a fit on
@@ -43,7 +44,8 @@ from porosurrogate.surrogate.maps import design_map  # noqa: E402
 from porosurrogate.validate import converged, predictions_at, qoi_errors  # noqa: E402
 
 # the shipped coarse model's training data (datasets/README.md, "The shipped surrogates")
-SHIPPED_COARSE = [os.path.join(ROOT, "datasets", f) for f in ("bearing_train.nc", "bearing_train_ext.nc")]
+SHIPPED_COARSE = [os.path.join(ROOT, "datasets", f)
+                  for f in ("bearing_train.nc", "bearing_train_ext.nc", "bearing_train_ext2.nc")]
 
 KEY = ["fluid_load_bs", "solid_load_bs", "fluid_load_ls", "solid_load_ls", "total_load", "peak_pressure",
        "fluid_load_fraction_bs", "fluid_load_fraction_ls", "peak_von_mises", "min_gap",

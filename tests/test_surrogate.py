@@ -23,7 +23,8 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TRAIN = os.path.join(ROOT, "datasets", "bearing_train.nc")
 # the shipped coarse model's training data: the first 384 points of the Sobol' sequence, in two campaigns
 # (datasets/README.md); the multi-fidelity model's coarse level is the first 128 alone (docs/surrogate.md)
-TRAIN_SHIPPED = [TRAIN, os.path.join(ROOT, "datasets", "bearing_train_ext.nc")]
+TRAIN_SHIPPED = [TRAIN] + [os.path.join(ROOT, "datasets", f)
+                           for f in ("bearing_train_ext.nc", "bearing_train_ext2.nc")]
 TRAIN_DEFAULT = os.path.join(ROOT, "datasets", "bearing_default_train.nc")
 BOUNDS = {"kappa": (1e-17, 1e-12), "width": (1.5e-3, 8e-3), "speed": (0.1, 10.0)}
 
@@ -241,7 +242,8 @@ def test_bad_model_files(fitted, tmp_path):
         ("kind", lambda nc: nc.setncattr("kind", "rom"), "kind"),
         ("nan", lambda nc: nc.variables["alpha"].__setitem__((0, 0), np.nan), "non-finite"),
         ("alpha", lambda nc: nc.variables["alpha"].__setitem__((0, 0), 123.0), "weights .* do not match"),
-        ("factor", lambda nc: nc.variables["length_scale"].__setitem__((1, 0), 9.0), "factor .* does not match"),
+        ("hyper", lambda nc: nc.variables["length_scale"].__setitem__((1, 0), 9.0), "weights .* do not match"),
+        ("not-pd", lambda nc: nc.variables["noise"].__setitem__(1, -9.0), "not give a positive-definite"),
         ("outputs", lambda nc: nc.variables["train_outputs"].__setitem__((2, 3), 0.5), "do not match"),
     ):
         q = tmp_path / f"{name}.nc"
@@ -369,7 +371,7 @@ def _same_file(a_path, b_path):
 
 
 def test_shipped_coarse_model_holds_the_shipped_data_and_refits_its_fraction():
-    """The default suite's check of the shipped coarse model (the whole refit, ~3 min on 380
+    """The default suite's check of the shipped coarse model (the whole refit, ~5 min on 634
     samples, is the slow test below): its stored training data are the regressed values of the
     shipped datasets exactly, and one QoI, the BS fluid load fraction, refits from them with the
     recorded settings to the same feature choice, hyperparameters and leave-one-out amplitude."""

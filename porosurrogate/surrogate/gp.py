@@ -73,10 +73,12 @@ def choose_and_fit(X: dict, z: np.ndarray, restarts: int, seed: int):
 def fitted_posterior(gpr, X: np.ndarray) -> tuple[Posterior, float]:
     """(the ``Posterior`` of a fitted regressor with its amplitude multiplied by λ = max(1, λ_LOO),
     λ): widened where the leave-one-out residuals say the maximum-likelihood intervals are too
-    narrow, never narrowed (``posterior`` module docstring; docs/surrogate.md)."""
+    narrow, never narrowed (``posterior`` module docstring; docs/surrogate.md).  The factor is
+    always recomputed by ``Posterior.factored`` (also at λ = 1), so that a loaded model file,
+    which stores the hyperparameters and weights but not the factor, predicts bit for bit alike."""
     post = Posterior.from_sklearn(gpr, X)
     lam = max(1.0, post.loo_variance_scale())
-    return (post.scaled(lam) if lam > 1.0 else post), lam
+    return post.scaled(lam), lam
 
 
 def make_kernel():

@@ -1,18 +1,20 @@
 """Surrogate model files: netCDF-4 written and read with netCDF4 alone (data, never pickle).
 
-Schema ``porosurrogate.surrogate`` version 1.  The global attribute ``kind`` is ``"gp"`` (one
+Schema ``porosurrogate.surrogate`` version 2.  The global attribute ``kind`` is ``"gp"`` (one
 GP per QoI, stored in the root group) or ``"gp-mf"`` (multi-fidelity: the low level's GPs in
 group ``low``, the residual GPs δ with their ``rho`` (qoi) in group ``high``, each group laid
-out as a ``gp`` root).  Dimensions ``qoi`` (regressed QoIs), ``train``, ``train2`` (= train), ``feature`` (3),
+out as a ``gp`` root).  Dimensions ``qoi`` (regressed QoIs), ``train``, ``feature`` (3),
 ``failed``.  Variables: ``train_kappa``/``train_width``/``train_speed`` (train; SI),
 ``failed_kappa``/... (failed), ``train_outputs`` (qoi, train; SI, untransformed),
 ``constant``, ``noise``, ``z_mean``, ``z_std``, ``log_marginal_likelihood`` (qoi),
-``length_scale`` (qoi, feature), ``alpha`` (qoi, train), ``cholesky`` (qoi, train, train2).
+``length_scale`` (qoi, feature), ``alpha`` (qoi, train).  The Cholesky factor of each GP is not
+stored (version 1 stored it, n² numbers per QoI): the loader recomputes it from the training
+points and hyperparameters, exactly as the fit does (``Posterior.factored``).
 The global attribute ``metadata`` is a JSON object: QoI names, transforms, units, design
 bounds, feature set, fit settings.  ``mesh_level`` and ``fom_source_sha256`` are the
 training dataset's.  Loading checks every shape, that every number is finite, and that
-the stored Cholesky factor and weights are those of the stored data and hyperparameters,
-so an edited file is refused with a one-line message.
+the stored weights solve the kernel system of the stored data and hyperparameters, so an
+edited file is refused with a one-line message.
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ from . import transforms as tf
 from .posterior import Posterior
 
 SCHEMA = "porosurrogate.surrogate"
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 KINDS = ("gp", "gp-mf")
 _PER_QOI = ("constant", "noise", "z_mean", "z_std", "log_marginal_likelihood")
 
@@ -54,7 +56,7 @@ def _write_gp(g, model, extra=None) -> None:
     names = list(model.posteriors_)
     n, nf = model.n_train, len(model.failed_inputs_["kappa"])
     g.setncattr("metadata", _gp_metadata(model))
-    for dim, size in (("qoi", len(names)), ("train", n), ("train2", n), ("feature", 3), ("failed", nf)):
+    for dim, size in (("qoi", len(names)), ("train", n), ("feature", 3), ("failed", nf)):
         g.createDimension(dim, size)
 
     def var(name, dims, data, units="1"):
@@ -73,7 +75,6 @@ def _write_gp(g, model, extra=None) -> None:
     var("log_marginal_likelihood", ("qoi",), [model.log_marginal_likelihood_[q] for q in names])
     var("length_scale", ("qoi", "feature"), np.array([p.length_scale for p in post]))
     var("alpha", ("qoi", "train"), np.array([p.alpha for p in post]))
-    var("cholesky", ("qoi", "train", "train2"), np.array([p.L for p in post]))
     for key, values in (extra or {}).items():
         var(key, ("qoi",), [values[q] for q in names])
 
@@ -128,7 +129,7 @@ def _read_gp(g, path: str, model, where: str = "", offset=None, extra=()):
     n = data.get("train_kappa", np.empty(0)).size
     nf = data.get("failed_kappa", np.empty(0)).size
     shapes = {f"train_{p}": (n,) for p in PARAMETERS} | {f"failed_{p}": (nf,) for p in PARAMETERS} | {
-        "train_outputs": (nq, n), "length_scale": (nq, 3), "alpha": (nq, n), "cholesky": (nq, n, n)
+        "train_outputs": (nq, n), "length_scale": (nq, 3), "alpha": (nq, n)
     } | {k: (nq,) for k in _PER_QOI + tuple(extra)}
     for k, shape in shapes.items():
         if k not in data:
@@ -153,21 +154,24 @@ def _read_gp(g, path: str, model, where: str = "", offset=None, extra=()):
     model.train_outputs_, model.posteriors_, model.log_marginal_likelihood_ = {}, {}, {}
     for i, q in enumerate(names):
         X = model.train_features(model.features_[q])
-        post = Posterior(X=X, constant=data["constant"][i], length_scale=data["length_scale"][i],
-                         noise=data["noise"][i], z_mean=data["z_mean"][i], z_std=data["z_std"][i],
-                         alpha=data["alpha"][i], L=data["cholesky"][i])
+        try:
+            post = Posterior.factored(X, data["constant"][i], data["length_scale"][i], data["noise"][i],
+                                      data["z_mean"][i], data["z_std"][i], data["alpha"][i])
+        except np.linalg.LinAlgError:
+            raise ParameterError(f"{path}{where}: the hyperparameters of {q} do not give a positive-definite "
+                                 "kernel matrix (edited file?)") from None
         y = data["train_outputs"][i]
         target = tf.forward(model.transforms_[q], y)
         if offset is not None:
             target = target - offset(q, i, X)
         z = (target - post.z_mean) / post.z_std
-        if post.factor_error() > 1e-6 or not np.all(np.isfinite(z)):
-            raise ParameterError(f"{path}{where}: the stored factor of {q} does not match its training points and "
-                                 "hyperparameters (edited file?)")
+        if not np.all(np.isfinite(z)):
+            raise ParameterError(f"{path}{where}: the training outputs of {q} are outside its transform's domain "
+                                 "(edited file?)")
         resid = np.abs(post.L @ (post.L.T @ post.alpha) - z).max()
         if resid > 1e-6 * max(1.0, np.abs(z).max()):
             raise ParameterError(f"{path}{where}: the stored weights of {q} do not match its training outputs "
-                                 "(edited file?)")
+                                 "and hyperparameters (edited file?)")
         model.posteriors_[q] = post
         model.train_outputs_[q] = y
         model.log_marginal_likelihood_[q] = float(data["log_marginal_likelihood"][i])

@@ -38,6 +38,7 @@ import numpy as np
 
 SQRT5 = np.sqrt(5.0)
 JITTER = 1e-10  # ε: scikit-learn's ``alpha``, added to the diagonal of the standardised K(X, X)
+VARIANCE_BLOCKS = 8  # column blocks of L⁻ᵀ in the variance product, which skips its zero triangle
 
 
 def squared_distances(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -80,24 +81,35 @@ class Posterior:
                    L=np.asarray(gpr.L_, float))
 
     def __post_init__(self):
-        self._Linv = np.linalg.solve(self.L, np.eye(len(self.L)))
+        # L⁻¹ is lower triangular: tril drops the round-off that the general solver leaves above it
+        self._Linv = np.tril(np.linalg.solve(self.L, np.eye(len(self.L))))
 
     def loo_variance_scale(self) -> float:
         """λ = mean over the training samples of αᵢ² / [K⁻¹]ᵢᵢ: the mean square of the standardised
         leave-one-out residuals (1 for a posterior whose amplitude is the LOO estimate)."""
         return float(np.mean(self.alpha ** 2 / (self._Linv ** 2).sum(axis=0)))
 
-    def scaled(self, lam: float) -> "Posterior":
-        """The posterior with the kernel amplitude (c, σ²_n) multiplied by ``lam``, refactored with
-        the same jitter ε: the mean and the variances × ``lam`` up to ε (~1e-10)."""
-        z = self.L @ (self.L.T @ self.alpha)  # the standardised training targets
-        c, noise = self.constant * lam, self.noise * lam
-        K = c * matern52(self.X, self.X, self.length_scale)
+    @classmethod
+    def factored(cls, X, constant, length_scale, noise, z_mean, z_std, alpha) -> "Posterior":
+        """The posterior of stored hyperparameters and weights, its factor L computed here:
+        L Lᵀ = c K(X, X) + (σ²_n + ε) I.  Raises ``np.linalg.LinAlgError`` if that matrix is not
+        positive definite."""
+        X, length_scale = np.asarray(X, float), np.asarray(length_scale, float)
+        K = constant * matern52(X, X, length_scale)
         K[np.diag_indices_from(K)] += noise + JITTER
-        L = np.linalg.cholesky(K)
-        alpha = np.linalg.solve(L.T, np.linalg.solve(L, z))
-        return Posterior(X=self.X, constant=c, length_scale=self.length_scale, noise=noise, z_mean=self.z_mean,
-                         z_std=self.z_std, alpha=alpha, L=L)
+        return cls(X=X, constant=float(constant), length_scale=length_scale, noise=float(noise),
+                   z_mean=float(z_mean), z_std=float(z_std), alpha=np.asarray(alpha, float), L=np.linalg.cholesky(K))
+
+    def scaled(self, lam: float) -> "Posterior":
+        """The posterior with the kernel amplitude (c, σ²_n) multiplied by ``lam``, refactored by
+        ``factored`` with the same jitter ε: the mean and the variances × ``lam`` up to ε (~1e-10).
+        ``scaled(1.0)`` is the same posterior with the factor computed here instead of by
+        scikit-learn, which is what a model file's loader recomputes bit for bit."""
+        z = self.L @ (self.L.T @ self.alpha)  # the standardised training targets
+        post = Posterior.factored(self.X, self.constant * lam, self.length_scale, self.noise * lam, self.z_mean,
+                                  self.z_std, self.alpha)
+        post.alpha = np.linalg.solve(post.L.T, np.linalg.solve(post.L, z))
+        return post
 
     def predict(self, Xs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Latent predictive mean and standard deviation at the rows of Xs (m, d): the stack of
@@ -126,9 +138,11 @@ class PosteriorStack:
     """Q posteriors over the same n training samples, evaluated together.
 
     Arrays: X (Q, n, d) training features per GP, c, σ²_n, z̄, z_s (Q,), ℓ (Q, d), α (Q, n),
-    L⁻¹ (Q, n, n); ``predict`` takes the query features per GP, (Q, m, d), and returns the
-    latent means and standard deviations (Q, m), equal to ``Posterior.predict`` of each
-    member to round-off.
+    and L⁻ᵀ (upper triangular) as B column blocks, block [lo, hi) holding only its rows < hi, so
+    that v = k* L⁻ᵀ = [k*[:hi] L⁻ᵀ[:hi, lo:hi] for each block] reads (B + 1)/(2B) of the n × n
+    numbers per QoI (B = ``VARIANCE_BLOCKS``; the query's cost is that memory traffic);
+    ``predict`` takes the query features per GP, (Q, m, d), and returns the latent means and
+    standard deviations (Q, m), equal to ``Posterior.predict`` of each member to round-off.
     """
 
     def __init__(self, members: list[Posterior]):
@@ -143,7 +157,11 @@ class PosteriorStack:
         self.z_mean = np.array([p.z_mean for p in members])[:, None]
         self.z_std = np.array([p.z_std for p in members])[:, None]
         self.alpha = np.stack([p.alpha for p in members])[:, :, None]
-        self.LinvT = np.stack([p._Linv.T for p in members])
+        LinvT = np.stack([p._Linv.T for p in members])
+        n = LinvT.shape[1]
+        edges = np.linspace(0, n, min(VARIANCE_BLOCKS, n) + 1).astype(int)
+        self.LinvT_blocks = [(int(hi), np.ascontiguousarray(LinvT[:, :hi, lo:hi]))
+                             for lo, hi in zip(edges[:-1], edges[1:])]
 
     def standardised(self, Xs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """At the query features Xs (Q, m, d), in standardised latent units: the means k*ᵀα (Q, m),
@@ -151,7 +169,7 @@ class PosteriorStack:
         a = Xs / self.length_scale
         Ks = self.constant[:, :, None] * matern52_of_squared_distance(
             (a * a).sum(-1)[:, :, None] + self.X_sq - 2.0 * a @ self.X_scaled.transpose(0, 2, 1))
-        v = Ks @ self.LinvT
+        v = np.concatenate([Ks[:, :, :hi] @ block for hi, block in self.LinvT_blocks], axis=-1)
         return (Ks @ self.alpha)[:, :, 0], v, self.constant + self.noise - (v * v).sum(-1)
 
     def predict(self, Xs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
