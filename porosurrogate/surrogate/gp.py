@@ -25,7 +25,7 @@ import numpy as np
 
 from ..params import ParameterError
 from . import transforms as tf
-from .posterior import JITTER, Posterior, PosteriorStack
+from .posterior import JITTER, Posterior, PosteriorStack, squared_distances
 
 # QoI -> preferred latent transform (falls back to identity where the training values forbid it)
 REGRESSED = {
@@ -303,8 +303,7 @@ class Surrogate:
         ok, bad = self._cached("design features", self._design_features)
         if bad.size:
             q = tf.features(k, w, s, self.bounds_, "log")
-            d_ok = ((q[:, None, :] - ok[None]) ** 2).sum(-1).min(1)
-            d_bad = ((q[:, None, :] - bad[None]) ** 2).sum(-1).min(1)
+            d_ok, d_bad = squared_distances(q, ok).min(1), squared_distances(q, bad).min(1)
             for i in np.flatnonzero(d_bad < d_ok):
                 why[i].append("nearest to a failed training sample")
         return ["; ".join(r) for r in why]

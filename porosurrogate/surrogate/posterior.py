@@ -38,7 +38,7 @@ import numpy as np
 
 SQRT5 = np.sqrt(5.0)
 JITTER = 1e-10  # ε: scikit-learn's ``alpha``, added to the diagonal of the standardised K(X, X)
-VARIANCE_BLOCKS = 8  # column blocks of L⁻ᵀ in the variance product, which skips its zero triangle
+VARIANCE_BLOCK_WIDTH = 32  # columns per block of L⁻ᵀ in the variance product, which skips its zero triangle
 
 
 def squared_distances(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -140,7 +140,8 @@ class PosteriorStack:
     Arrays: X (Q, n, d) training features per GP, c, σ²_n, z̄, z_s (Q,), ℓ (Q, d), α (Q, n),
     and L⁻ᵀ (upper triangular) as B column blocks, block [lo, hi) holding only its rows < hi, so
     that v = k* L⁻ᵀ = [k*[:hi] L⁻ᵀ[:hi, lo:hi] for each block] reads (B + 1)/(2B) of the n × n
-    numbers per QoI (B = ``VARIANCE_BLOCKS``; the query's cost is that memory traffic);
+    numbers per QoI (B = ⌈n / ``VARIANCE_BLOCK_WIDTH``⌉: 20 blocks at n = 634; the single
+    query's cost is that memory traffic);
     ``predict`` takes the query features per GP, (Q, m, d), and returns the latent means and
     standard deviations (Q, m), equal to ``Posterior.predict`` of each member to round-off.
     """
@@ -159,7 +160,7 @@ class PosteriorStack:
         self.alpha = np.stack([p.alpha for p in members])[:, :, None]
         LinvT = np.stack([p._Linv.T for p in members])
         n = LinvT.shape[1]
-        edges = np.linspace(0, n, min(VARIANCE_BLOCKS, n) + 1).astype(int)
+        edges = np.linspace(0, n, -(-n // VARIANCE_BLOCK_WIDTH) + 1).astype(int)
         self.LinvT_blocks = [(int(hi), np.ascontiguousarray(LinvT[:, :hi, lo:hi]))
                              for lo, hi in zip(edges[:-1], edges[1:])]
 
