@@ -413,11 +413,17 @@ def test_shipped_coarse_model_is_train_gp_of_the_shipped_dataset(tmp_path):
     scale = json.load(open(js))["variance_scale"]
     model = Surrogate.load(str(out))
     assert scale == pytest.approx(model.variance_scale_) and min(scale.values()) >= 1.0 and max(scale.values()) > 1.0
-    # (1 up to the jitter ε = 1e-10, which the scaling keeps: a relative departure ~(λ − 1) ε / σ²_n,
-    # 3e-6 for the peak von Mises stress, whose σ²_n is 4e-6)
+    # (1 up to the jitter ε = 1e-10, which the scaling keeps: a departure of at most (λ − 1) ε / σ²_n,
+    # σ²_n the scaled noise; 1.2e-5 against that bound's 3.7e-5 for the BS fluid load, σ²_n = 4.5e-7)
+    from porosurrogate.surrogate.posterior import JITTER
+
     for q, lam in scale.items():
-        loo = model.posteriors_[q].loo_variance_scale()
-        assert loo == pytest.approx(1.0, rel=1e-5) if lam > 1 else loo <= 1.0 + 1e-9, (q, lam, loo)
+        post = model.posteriors_[q]
+        loo = post.loo_variance_scale()
+        if lam > 1:
+            assert abs(loo - 1.0) <= 1e-8 + (lam - 1.0) * JITTER / post.noise, (q, lam, loo, post.noise)
+        else:
+            assert loo <= 1.0 + 1e-9, (q, lam, loo)
 
 
 def test_shipped_default_model_is_the_multifidelity_train_gp(tmp_path):
