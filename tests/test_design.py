@@ -127,3 +127,30 @@ def test_shipped_sobol_extensions_are_the_continued_sequence():
         with xr.open_dataset(root / name) as ds:
             for p in ("kappa", "width", "speed"):
                 np.testing.assert_array_equal(ds[p].values, getattr(ext, p))
+
+
+def _dist(d, i, j):
+    u = dz.to_unit(d.kappa, d.width, d.speed, d.bounds)
+    return float(np.hypot(*(u[i, 1:] - u[j, 1:])))
+
+
+def test_chains_partition_order_and_locality():
+    d = dz.sobol(60, seed=5)
+    ch = dz.chains(d, max_length=6)
+    flat = sorted(i for c in ch for i in c)
+    assert flat == list(range(60))  # every sample exactly once
+    assert max(len(c) for c in ch) <= 6
+    assert [len(c) for c in ch] == sorted((len(c) for c in ch), reverse=True)
+    for c in ch:  # kappa steps down along a chain
+        assert np.all(np.diff(d.kappa[c]) <= 0)
+    # consecutive samples are much closer in (width, log speed) than random pairs
+    steps = [_dist(d, a, b) for c in ch for a, b in zip(c, c[1:])]
+    rng = np.random.default_rng(0)
+    pairs = [_dist(d, *rng.choice(60, 2, replace=False)) for _ in range(500)]
+    assert np.mean(steps) < 0.6 * np.mean(pairs)
+    # deterministic and independent of anything but the design
+    assert dz.chains(dz.sobol(60, seed=5), 6) == ch
+    singles = dz.chains(d, 1)
+    assert len(singles) == 60 and all(len(c) == 1 for c in singles)
+    with pytest.raises(ParameterError, match="chain length"):
+        dz.chains(d, 0)
