@@ -6,7 +6,6 @@ dask stay unloaded), so a query answers from a fresh shell in about a second."""
 from __future__ import annotations
 
 import sys
-import warnings
 
 from ..params import ParameterError
 from .common import report, write_json
@@ -88,9 +87,7 @@ def run(args) -> int:
     for q in qois:
         if q not in model.qoi_names:
             raise ParameterError(f"unknown QoI {q!r}: expected one of {', '.join(model.qoi_names)}")
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        pred = model.predict(k, w, s, qois)
+    pred = model.predict(k, w, s, qois, warn=False)  # the extrapolation reasons are reported below
     reasons = model.extrapolation_reasons(k, w, s)
     points = []
     for i in range(k.size):

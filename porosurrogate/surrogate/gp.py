@@ -250,18 +250,19 @@ class Surrogate:
             cache[1][key] = build()
         return cache[1][key]
 
-    def predict(self, kappa, width, speed, qois=None) -> dict:
+    def predict(self, kappa, width, speed, qois=None, warn: bool = True) -> dict:
         """{qoi: {"mean", "median", "lower95", "upper95"}} arrays over the points (SI units).
 
         Warns (``ExtrapolationWarning``) when a point lies outside the training box or
-        nearest to a failed training sample (``extrapolation``)."""
+        nearest to a failed training sample (``extrapolation``); ``warn=False`` skips that check,
+        for callers that report ``extrapolation`` themselves (``query``, ``map``)."""
         wanted = list(qois) if qois is not None else self.qoi_names
         unknown = [q for q in wanted if q not in self.qoi_names]
         if unknown:
             raise ParameterError(f"unknown QoI {unknown[0]!r}: expected one of {', '.join(self.qoi_names)}")
         need = sorted({DERIVED.get(q, q) for q in wanted}, key=list(REGRESSED).index)
         lat = self.latent(kappa, width, speed, need)
-        flags = self.extrapolation(kappa, width, speed)
+        flags = self.extrapolation(kappa, width, speed) if warn else np.zeros(0, bool)
         if flags.any():
             warnings.warn(f"{int(flags.sum())} of {flags.size} points outside the training box or in a region "
                           "of failed training samples: the answer there is an extrapolation", ExtrapolationWarning,

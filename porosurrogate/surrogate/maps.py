@@ -8,8 +8,6 @@ absolute for fractions (default 0.1), relative to |mean| otherwise (default 0.2)
 
 from __future__ import annotations
 
-import warnings
-
 import numpy as np
 
 from ..params import ParameterError
@@ -62,9 +60,7 @@ def design_map(model, x: str, y: str, qoi: str, fixed: float | None = None, reso
     ax, ay = axis(model, x, int(resolution)), axis(model, y, int(resolution))
     gx, gy = np.meshgrid(ax, ay)
     args = {x: gx.ravel(), y: gy.ravel(), third: np.full(gx.size, value)}
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        pred = model.predict(args["kappa"], args["width"], args["speed"], [qoi, contour_qoi])
+    pred = model.predict(args["kappa"], args["width"], args["speed"], [qoi, contour_qoi], warn=False)
     flags = model.extrapolation(args["kappa"], args["width"], args["speed"])
     width = pred[qoi]["upper95"] - pred[qoi]["lower95"]
     limit = thr if is_fraction(qoi) else thr * np.abs(pred[qoi]["mean"])
