@@ -268,12 +268,17 @@ class Surrogate:
                           "of failed training samples: the answer there is an extrapolation", ExtrapolationWarning,
                           stacklevel=2)
         out = {}
+        by_transform = {}  # one vectorised back-transform per transform kind, not one per QoI
+        for q in wanted:
+            if q not in DERIVED:
+                by_transform.setdefault(self.transforms_[q], []).append(q)
+        for kind, qs in by_transform.items():
+            bands = tf.predictive(kind, np.stack([lat[q][0] for q in qs]), np.stack([lat[q][1] for q in qs]))
+            out.update({q: {b: v[i] for b, v in bands.items()} for i, q in enumerate(qs)})
         for q in wanted:
             if q in DERIVED:
                 out[q] = self._ratio(*lat[DERIVED[q]], self.transforms_[DERIVED[q]])
-            else:
-                out[q] = tf.predictive(self.transforms_[q], *lat[q])
-        return out
+        return {q: out[q] for q in wanted}
 
     @staticmethod
     def _ratio(m, s, kind) -> dict:
