@@ -6,8 +6,9 @@ plain baselines on the same test set, in one process.
 (default training data: the shipped coarse model's, ``bearing_train.nc``, ``bearing_train_ext.nc`` and
 ``bearing_train_ext2.nc``)
 
-Speed table: one single-point query (median of 200; of the model fitted here and of the shipped
-multi-fidelity model that `query` answers from), a 100 x 100 map (median of 5), a fit on
+Speed table: one single-point query (median of 200; of the model fitted here, of the shipped
+coarse model loaded from its file, alternating with it, and of the shipped multi-fidelity model
+that `query` answers from), a 100 x 100 map (median of 5), a fit on
 the first 128 samples (issue 13's size) and on all of them (default settings), and
 `porosurrogate query` from the shell, with the default model and with the shipped coarse model
 (median of 5 wall times, with the time of `import numpy` in a fresh interpreter as the
@@ -142,8 +143,12 @@ def main():
     fit_128 = median_time(lambda: Surrogate().fit(train.isel(sample=slice(0, 128))), 1)  # issue 13's size
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        q1 = median_time(lambda: model.predict(1e-15, 3.5e-3, 1.0), 200)
+        shipped_coarse = Surrogate.load(COARSE_MODEL)
         shipped_mf = Surrogate.load(os.path.join(ROOT, "porosurrogate", "data", "bearing_gp_mf.nc"))
+        # fitted and loaded models alternately, in rounds, so that a change of machine load hits both
+        rounds = [(median_time(lambda: model.predict(1e-15, 3.5e-3, 1.0), 50),
+                   median_time(lambda: shipped_coarse.predict(1e-15, 3.5e-3, 1.0), 50)) for _ in range(4)]
+        q1, q_file = np.median(rounds, axis=0)
         q_mf = median_time(lambda: shipped_mf.predict(1e-15, 3.5e-3, 1.0), 200)
     map_t = median_time(lambda: design_map(model, "kappa", "width", "fluid_load_fraction_bs", resolution=100), 5)
     exe = os.path.join(os.path.dirname(sys.executable), "porosurrogate")
@@ -155,6 +160,7 @@ def main():
     print(f"| {'measure':<48} | {'median':>10} | {'target':>8} |")
     print(f"|{'-' * 50}|{'-' * 12}|{'-' * 10}|")
     for name, t, target in (("one query, in process (all 12 QoIs)", q1, 2e-3),
+                            ("the same, shipped coarse model loaded from file", q_file, 2e-3),
                             ("the same, shipped multi-fidelity model", q_mf, 2e-3),
                             ("100 x 100 map, in process (2 QoIs + flags)", map_t, 1.0),
                             ("fit on the first 128 samples (auto, 5 restarts)", fit_128, 60.0),
