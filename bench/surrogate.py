@@ -3,8 +3,8 @@ plain baselines on the same test set, in one process.
 
     python bench/surrogate.py [--train TRAIN.nc ...] [--test datasets/bearing_test.nc]
 
-(default training data: the shipped coarse model's, ``bearing_train.nc``, ``bearing_train_ext.nc`` and
-``bearing_train_ext2.nc``)
+(default training data: the shipped coarse model's, ``bearing_train.nc``, ``bearing_train_ext.nc``,
+``bearing_train_ext2.nc`` and ``bearing_train_ext3.nc``)
 
 Speed table: one single-point query (median of 200; of the model fitted here, of the shipped
 coarse model loaded from its file, alternating with it, and of the shipped multi-fidelity model
@@ -46,7 +46,8 @@ from porosurrogate.validate import converged, predictions_at, qoi_errors  # noqa
 
 # the shipped coarse model's training data (datasets/README.md, "The shipped surrogates")
 SHIPPED_COARSE = [os.path.join(ROOT, "datasets", f)
-                  for f in ("bearing_train.nc", "bearing_train_ext.nc", "bearing_train_ext2.nc")]
+                  for f in ("bearing_train.nc", "bearing_train_ext.nc", "bearing_train_ext2.nc",
+                            "bearing_train_ext3.nc")]
 
 KEY = ["fluid_load_bs", "solid_load_bs", "fluid_load_ls", "solid_load_ls", "total_load", "peak_pressure",
        "fluid_load_fraction_bs", "fluid_load_fraction_ls", "peak_von_mises", "min_gap",

@@ -116,14 +116,16 @@ def test_sobol_skip_continues_the_sequence():
 
 
 def test_shipped_sobol_extensions_are_the_continued_sequence():
-    """bearing_train_ext.nc (run from a CSV before --skip existed) and bearing_train_ext2.nc hold
-    points 128-383 and 384-639 of the training design's sequence: ``generate --design sobol
-    --n 256 --seed 1 --skip 128`` and ``--skip 384``."""
+    """bearing_train_ext.nc (run from a CSV before --skip existed), bearing_train_ext2.nc and
+    bearing_train_ext3.nc hold points 128-383, 384-639 and 640-767 of the training design's
+    sequence: ``generate --design sobol --n 256 --seed 1 --skip 128``, ``--skip 384`` and
+    ``--n 128 --skip 640``."""
     import xarray as xr
 
     root = Path(__file__).resolve().parents[1] / "datasets"
-    for name, skip in (("bearing_train_ext.nc", 128), ("bearing_train_ext2.nc", 384)):
-        ext = dz.sobol(256, seed=1, skip=skip)
+    for name, n, skip in (("bearing_train_ext.nc", 256, 128), ("bearing_train_ext2.nc", 256, 384),
+                          ("bearing_train_ext3.nc", 128, 640)):
+        ext = dz.sobol(n, seed=1, skip=skip)
         with xr.open_dataset(root / name) as ds:
             for p in ("kappa", "width", "speed"):
                 np.testing.assert_array_equal(ds[p].values, getattr(ext, p))

@@ -21,10 +21,10 @@ from porosurrogate.surrogate.posterior import Posterior
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TRAIN = os.path.join(ROOT, "datasets", "bearing_train.nc")
-# the shipped coarse model's training data: the first 384 points of the Sobol' sequence, in two campaigns
+# the shipped coarse model's training data: the first 768 points of the Sobol' sequence, in four campaigns
 # (datasets/README.md); the multi-fidelity model's coarse level is the first 128 alone (docs/surrogate.md)
 TRAIN_SHIPPED = [TRAIN] + [os.path.join(ROOT, "datasets", f)
-                           for f in ("bearing_train_ext.nc", "bearing_train_ext2.nc")]
+                           for f in ("bearing_train_ext.nc", "bearing_train_ext2.nc", "bearing_train_ext3.nc")]
 TRAIN_DEFAULT = os.path.join(ROOT, "datasets", "bearing_default_train.nc")
 BOUNDS = {"kappa": (1e-17, 1e-12), "width": (1.5e-3, 8e-3), "speed": (0.1, 10.0)}
 
@@ -371,7 +371,7 @@ def _same_file(a_path, b_path):
 
 
 def test_shipped_coarse_model_holds_the_shipped_data_and_refits_its_fraction():
-    """The default suite's check of the shipped coarse model (the whole refit, ~5 min on 634
+    """The default suite's check of the shipped coarse model (the whole refit, ~9 min on 762
     samples, is the slow test below): its stored training data are the regressed values of the
     shipped datasets exactly, and one QoI, the BS fluid load fraction, refits from them with the
     recorded settings to the same feature choice, hyperparameters and leave-one-out amplitude."""

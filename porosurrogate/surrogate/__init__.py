@@ -4,9 +4,9 @@
 ``DEFAULT_MODEL`` is the shipped model that ``query``, ``map`` and ``validate`` use without
 ``--model``: the multi-fidelity model of ``datasets/bearing_train.nc`` (coarse) and
 ``datasets/bearing_default_train.nc`` (default), calibrated to the default mesh.
-``COARSE_MODEL`` is the shipped single-fidelity model of the coarse level alone (the first 640
-points of the Sobol' sequence: ``bearing_train.nc``, ``bearing_train_ext.nc`` and
-``bearing_train_ext2.nc``).
+``COARSE_MODEL`` is the shipped single-fidelity model of the coarse level alone (the first 768
+points of the Sobol' sequence: ``bearing_train.nc``, ``bearing_train_ext.nc``,
+``bearing_train_ext2.nc`` and ``bearing_train_ext3.nc``).
 Both are written by ``porosurrogate train-gp`` (datasets/README.md)."""
 
 import os
