@@ -2,7 +2,7 @@
 samples issue 13's targets would take at that rate.
 
     python bench/learning_curve.py [--train datasets/bearing_train.nc ...] [--test datasets/bearing_test.nc]
-                                   [--sizes 16,32,64,128,256,384] [--extra datasets/bearing_adaptive.nc ...]
+                                   [--sizes 16,32,64,128,256,384,512,768] [--extra datasets/bearing_adaptive.nc ...]
 
 The training sets are the leading n points of the Sobol' training design (each prefix of a
 scrambled Sobol' sequence whose length is a power of two is itself a balanced design; several
@@ -70,9 +70,10 @@ def fitted_row(name, data, test, idx):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--train", nargs="+", default=[os.path.join(ROOT, "datasets", f)
-                                                   for f in ("bearing_train.nc", "bearing_train_ext.nc")])
+                                                   for f in ("bearing_train.nc", "bearing_train_ext.nc",
+                                                             "bearing_train_ext2.nc", "bearing_train_ext3.nc")])
     ap.add_argument("--test", default=os.path.join(ROOT, "datasets", "bearing_test.nc"))
-    ap.add_argument("--sizes", default="16,32,64,128,256,384")
+    ap.add_argument("--sizes", default="16,32,64,128,256,384,512,768")
     ap.add_argument("--extra", nargs="*", default=[os.path.join(ROOT, "datasets", f)
                                                     for f in ("bearing_adaptive.nc", "bearing_adaptive_2.nc")])
     args = ap.parse_args(argv)
