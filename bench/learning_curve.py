@@ -7,9 +7,11 @@ samples issue 13's targets would take at that rate.
 The training sets are the leading n points of the Sobol' training design (each prefix of a
 scrambled Sobol' sequence whose length is a power of two is itself a balanced design; several
 ``--train`` files are one design in the order given, a sequence continued by a later campaign), the
-failed ones among them dropped; ``--extra`` adds the given datasets to the largest prefix as
-one more row (the shipped coarse model's data).  Every row is fitted with the shipped settings
-(``Surrogate()``: per-QoI features, 5 restarts) in this process and scored on the converged
+failed ones among them dropped (default: the shipped coarse model's datasets,
+``bench/surrogate.py``'s ``SHIPPED_COARSE``); ``--extra`` adds the given datasets to the largest
+prefix as one more row (default: the two adaptive coarse sets; ``--extra`` alone: no such row).
+Every row is fitted with the shipped settings (``Surrogate()``: per-QoI features, 5 restarts) in
+this process and scored on the converged
 test samples.  For each QoI the median relative error (fractions: absolute) of the Sobol'
 rows is fitted by a power law e = a·n^b over the rows with n ≥ 32, and the sample count at
 which that law reaches the median target is printed (``—``: the error does not fall, b ≥ 0).
@@ -29,6 +31,9 @@ import numpy as np
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+from surrogate import SHIPPED_COARSE  # noqa: E402
 
 from porosurrogate.snapshots.store import open_dataset  # noqa: E402
 from porosurrogate.surrogate import Surrogate  # noqa: E402
@@ -69,9 +74,7 @@ def fitted_row(name, data, test, idx):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--train", nargs="+", default=[os.path.join(ROOT, "datasets", f)
-                                                   for f in ("bearing_train.nc", "bearing_train_ext.nc",
-                                                             "bearing_train_ext2.nc", "bearing_train_ext3.nc")])
+    ap.add_argument("--train", nargs="+", default=SHIPPED_COARSE)
     ap.add_argument("--test", default=os.path.join(ROOT, "datasets", "bearing_test.nc"))
     ap.add_argument("--sizes", default="16,32,64,128,256,384,512,768")
     ap.add_argument("--extra", nargs="*", default=[os.path.join(ROOT, "datasets", f)

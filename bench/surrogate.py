@@ -6,9 +6,9 @@ plain baselines on the same test set, in one process.
 (default training data: the shipped coarse model's, ``bearing_train.nc``, ``bearing_train_ext.nc``,
 ``bearing_train_ext2.nc`` and ``bearing_train_ext3.nc``)
 
-Speed table: one single-point query (median of 200; of the model fitted here, of the shipped
-coarse model loaded from its file, alternating with it, and of the shipped multi-fidelity model
-that `query` answers from), a 100 x 100 map (median of 5), a fit on
+Speed table: one single-point query (of the model fitted here and of the shipped coarse model
+loaded from its file, alternating in 4 rounds of 50, the median of the rounds' medians; of the
+shipped multi-fidelity model that `query` answers from, the median of 200), a 100 x 100 map (median of 5), a fit on
 the first 128 samples (issue 13's size) and on all of them (default settings), and
 `porosurrogate query` from the shell, with the default model and with the shipped coarse model
 (median of 5 wall times, with the time of `import numpy` in a fresh interpreter as the

@@ -371,7 +371,7 @@ def _same_file(a_path, b_path):
 
 
 def test_shipped_coarse_model_holds_the_shipped_data_and_refits_its_fraction():
-    """The default suite's check of the shipped coarse model (the whole refit, ~9 min on 762
+    """The default suite's check of the shipped coarse model (the whole refit, ~9 min on 761
     samples, is the slow test below): its stored training data are the regressed values of the
     shipped datasets exactly, and one QoI, the BS fluid load fraction, refits from them with the
     recorded settings to the same feature choice, hyperparameters and leave-one-out amplitude."""
