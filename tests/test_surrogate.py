@@ -257,6 +257,123 @@ def test_bad_model_files(fitted, tmp_path):
         Surrogate.load(str(tmp_path / "missing.nc"))
 
 
+# ----------------------------------------------------------------------------- peak-pressure gate
+def kinked_dataset(n, seed):
+    """``synthetic_dataset`` whose peak pressure is the larger of two smooth branches, recorded
+    (``peak_pressure_r``) at the backing surface's radius where the first is the larger."""
+    from porosurrogate.params import BearingGeometry
+
+    ds = synthetic_dataset(n=n, seed=seed)
+    a = (np.log10(ds.kappa.values) + 17) / 5 - np.log10(ds.speed.values) / 4
+    backing, contact = kinked_branches(a, ds.width.values)
+    ds["peak_pressure"].values = np.maximum(backing, contact)
+    geometry = BearingGeometry()
+    ds["peak_pressure_r"] = ("sample", np.where(backing >= contact, geometry.inner_radius, geometry.outer_radius))
+    return ds
+
+
+def kinked_branches(a, width):
+    """The two branches: flat in the mobility-like a on the backing surface, rising in the contact."""
+    b = (width - 1.5e-3) / 6.5e-3
+    return 5e3 * np.exp(0.1 * a + 0.2 * b), 5e3 * np.exp(2.0 * (a - 0.5) + 0.1 * b)
+
+
+@pytest.fixture(scope="module")
+def gated():
+    return Surrogate(restarts=0, seed=0).fit(kinked_dataset(160, 5))
+
+
+def test_peak_gate_follows_a_kink(gated):
+    """On the maximum of two smooth branches the gate is used, and beats one smooth GP of the same
+    data where the kink is, in the median (the single GP: the same fit without the peak's location)."""
+    from porosurrogate.surrogate.peakgate import MIN_BRANCH
+
+    gate = gated.peak_gate_
+    assert gate is not None and "peak_pressure" not in gated.posteriors_
+    assert min(gate.on_backing.sum(), (~gate.on_backing).sum()) >= MIN_BRANCH
+    single = Surrogate(restarts=0, seed=0).fit(kinked_dataset(160, 5).drop_vars("peak_pressure_r"))
+    assert single.peak_gate_ is None
+    rng = np.random.default_rng(2)
+    k, w, s = 10 ** rng.uniform(-17, -12, 400), rng.uniform(1.5e-3, 8e-3, 400), 10 ** rng.uniform(-1, 1, 400)
+    a = (np.log10(k) + 17) / 5 - np.log10(s) / 4
+    true = np.maximum(*kinked_branches(a, w))
+    near = np.abs(a - 0.5) < 0.1  # the branches cross at a ≈ 0.5
+    err = {name: np.abs(m.predict(k, w, s, ["peak_pressure"])["peak_pressure"]["median"] / true - 1)
+           for name, m in (("gate", gated), ("single", single))}
+    assert near.sum() > 20
+    # (the maximum is set by the points whose surface the indicator gets wrong: there the answer is
+    # the lower branch, as off as the branches are apart; docs/surrogate.md)
+    assert np.median(err["gate"][near]) < 0.1 * np.median(err["single"][near]), \
+        {n: np.median(e[near]) for n, e in err.items()}
+    p = gated.predict(k, w, s, ["peak_pressure"])["peak_pressure"]
+    coverage = np.mean((p["lower95"] <= true) & (true <= p["upper95"]))
+    assert 0.9 <= coverage <= 1.0, coverage
+
+
+def test_peak_gate_widens_where_the_surface_is_uncertain(gated):
+    """Where the surface indicator's interval holds 0 the latent interval covers both branches'."""
+    from porosurrogate.surrogate.peakgate import BRANCHES
+
+    gate = gated.peak_gate_
+    rng = np.random.default_rng(4)
+    k, w, s = 10 ** rng.uniform(-17, -12, 400), rng.uniform(1.5e-3, 8e-3, 400), 10 ** rng.uniform(-1, 1, 400)
+    X = {f: tf.features(k, w, s, gated.bounds_, f) for f in tf.FEATURES}
+    m_t, s_t = gate.posteriors["surface"].predict(X[gate.features["surface"]])
+    m, sd = gate.combine((m_t, s_t), X)
+    unsure = np.abs(m_t) < tf.Z95 * s_t
+    assert 0 < unsure.sum() < unsure.size
+    for b in BRANCHES:
+        mb, sb = gate.posteriors[b].predict(X[gate.features[b]])
+        assert np.all(m[unsure] - tf.Z95 * sd[unsure] <= mb[unsure] - tf.Z95 * sb[unsure] + 1e-12)
+        assert np.all(m[unsure] + tf.Z95 * sd[unsure] >= mb[unsure] + tf.Z95 * sb[unsure] - 1e-12)
+        sure = ~unsure & ((m_t > 0) == (b == "contact"))
+        np.testing.assert_array_equal(m[sure], mb[sure])
+        np.testing.assert_array_equal(sd[sure], sb[sure])
+
+
+def test_peak_gate_save_load_and_bad_files(gated, tmp_path):
+    path = str(tmp_path / "gated.nc")
+    gated.save(path)
+    back = Surrogate.load(path)
+    assert back.peak_gate_.features == gated.peak_gate_.features
+    pts = (np.logspace(-16.5, -12.5, 7), np.linspace(2e-3, 7e-3, 7), np.logspace(-0.8, 0.8, 7))
+    a, b = gated.predict(*pts), back.predict(*pts)
+    for q in gated.qoi_names:
+        for key in ("mean", "lower95", "upper95"):
+            np.testing.assert_allclose(b[q][key], a[q][key], rtol=1e-12)
+    raw = open(path, "rb").read()
+    for name, edit, msg in (
+        ("flag", lambda g: g.variables["on_backing"].__setitem__(0, 0.5), "on_backing"),
+        ("member-alpha", lambda g: g.variables["alpha_contact"].__setitem__(0, 9.0), "weights of member contact"),
+        ("outputs", lambda g: g.variables["train_outputs"].__setitem__(1, 1.0), "do not match"),
+        ("nan", lambda g: g.variables["noise"].__setitem__(1, np.nan), "non-finite"),
+    ):
+        q = tmp_path / f"{name}.nc"
+        q.write_bytes(raw)
+        _edit(str(q), lambda nc: edit(nc.groups["peak_pressure_gate"]))
+        with pytest.raises(ParameterError, match=msg):
+            Surrogate.load(str(q))
+    q = tmp_path / "no-gate.nc"  # the gate's group removed: the file no longer regresses the peak pressure
+    q.write_bytes(raw)
+    _edit(str(q), lambda nc: nc.renameGroup("peak_pressure_gate", "other"))
+    with pytest.raises(ParameterError, match="expects"):
+        Surrogate.load(str(q))
+
+
+def test_multifidelity_over_a_gated_low_level(tmp_path):
+    """A gated coarse level feeds co-kriging through its latent Gaussian, and saves and loads."""
+    from porosurrogate.surrogate import MultiFidelitySurrogate
+
+    mf = MultiFidelitySurrogate(restarts=0).fit(kinked_dataset(160, 5), kinked_dataset(16, 9))
+    assert mf.low_.peak_gate_ is not None and mf.peak_gate_ is None
+    path = str(tmp_path / "mf_gated.nc")
+    mf.save(path)
+    back = Surrogate.load(path)
+    pts = (np.logspace(-16.5, -12.5, 7), np.linspace(2e-3, 7e-3, 7), np.logspace(-0.8, 0.8, 7))
+    a, b = mf.predict(*pts), back.predict(*pts)
+    np.testing.assert_allclose(b["peak_pressure"]["upper95"], a["peak_pressure"]["upper95"], rtol=1e-12)
+
+
 class _Payload:
     def __reduce__(self):
         return (os.system, (f"touch {os.environ['PORO_SENTINEL']}",))
@@ -341,14 +458,18 @@ def test_map_cli(tmp_path, capsys):
         assert not (tmp_path / "bad.png").exists()
 
 
+def _groups(name, ga, gb):
+    """(path, group of a, group of b) of two netCDF trees, recursively; their group names must agree."""
+    assert set(ga.groups) == set(gb.groups), name
+    yield name, ga, gb
+    for g in ga.groups:
+        yield from _groups(f"{name}/{g}", ga.groups[g], gb.groups[g])
+
+
 def _same_file(a_path, b_path):
     with netCDF4.Dataset(a_path) as a, netCDF4.Dataset(b_path) as b:
         skip = {"created", "package_version"}
-        assert {k: a.getncattr(k) for k in a.ncattrs() if k not in skip} == \
-               {k: b.getncattr(k) for k in b.ncattrs() if k not in skip}
-        groups = [("", a, b)] + [(g, a.groups[g], b.groups[g]) for g in a.groups]
-        assert set(a.groups) == set(b.groups)
-        for name, ga, gb in groups:
+        for name, ga, gb in _groups("", a, b):
             assert {k: ga.getncattr(k) for k in ga.ncattrs() if k not in skip} == \
                    {k: gb.getncattr(k) for k in gb.ncattrs() if k not in skip}, name
             assert set(ga.variables) == set(gb.variables)
@@ -356,7 +477,7 @@ def _same_file(a_path, b_path):
                 # the data exactly; the fitted state to the optimiser's tolerance: L-BFGS-B stops in
                 # flat directions of the marginal likelihood ~1e-4 apart across scipy/BLAS builds
                 # (log marginal likelihood equal to 1e-9), which moves the predictions by ~1e-7
-                data = v.startswith(("train_", "failed_")) or v == "train_outputs"
+                data = v.startswith(("train_", "failed_")) or v in ("train_outputs", "on_backing")
                 want = np.asarray(ga.variables[v][...])
                 atol = 0.0 if data or not want.size else 1e-4 * np.abs(want).max()
                 np.testing.assert_allclose(gb.variables[v][...], want, rtol=1e-12 if data else 2e-3, atol=atol,
@@ -388,6 +509,12 @@ def test_shipped_coarse_model_holds_the_shipped_data_and_refits_its_fraction():
         np.testing.assert_array_equal(model.failed_inputs_[p], np.asarray(data[p].values, float)[status == 1])
     for q in REGRESSED:
         np.testing.assert_array_equal(model.train_outputs_[q], regressed_values(data, q, ok), err_msg=q)
+    # the peak pressure is gated by its surface (650 of 761 samples on the backing surface)
+    from porosurrogate.params import BearingGeometry
+    from porosurrogate.surrogate.peakgate import on_backing_surface
+
+    r = np.asarray(data["peak_pressure_r"].values, float)[ok]
+    np.testing.assert_array_equal(model.peak_gate_.on_backing, on_backing_surface(r, BearingGeometry().inner_radius))
     q = "fluid_load_fraction_bs"
     i = list(REGRESSED).index(q)
     z = tf.forward(model.transforms_[q], regressed_values(data, q, ok))

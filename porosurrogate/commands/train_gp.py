@@ -58,6 +58,10 @@ def run(args) -> int:
         "variance_scale": model.variance_scale_,
         "log_marginal_likelihood": model.log_marginal_likelihood_,
         "feature_log_marginal_likelihood": getattr(model, "feature_log_marginal_likelihood_", None),
+        "peak_pressure_gate": None if model.peak_gate_ is None else {
+            "n_backing": int(model.peak_gate_.on_backing.sum()), "n_contact": int((~model.peak_gate_.on_backing).sum()),
+            "features": model.peak_gate_.features, "log_marginal_likelihood": model.peak_gate_.log_marginal_likelihood,
+            "variance_scale": model.peak_gate_.variance_scale},
     }
     if args.high_fidelity:
         summary["rho"] = model.rho_

@@ -205,6 +205,9 @@ def propose(surrogate, qoi, batch: int, n_candidates: int = 2048, seed: int = 0,
         raise ParameterError(f"criterion {criterion!r}: expected one of {', '.join(CRITERIA)}")
     names = [qoi] if isinstance(qoi, str) else list(qoi)
     for q in names:
+        if q == "peak_pressure" and surrogate.peak_gate_:
+            raise ParameterError("peak_pressure of this model is gated by the surface it sits on (three GPs, "
+                                 "docs/surrogate.md): adaptive sampling takes one of the other QoIs")
         if DERIVED.get(q, q) not in surrogate.posteriors_:
             raise ParameterError(f"unknown QoI {q!r}: expected one of {', '.join(surrogate.qoi_names)}")
     cand = candidates(surrogate.bounds_, n_candidates, seed)

@@ -25,6 +25,7 @@ import numpy as np
 
 from ..params import ParameterError
 from . import transforms as tf
+from .peakgate import PeakGate, on_backing_surface
 from .posterior import JITTER, Posterior, PosteriorStack, squared_distances
 
 # QoI -> preferred latent transform (falls back to identity where the training values forbid it)
@@ -42,6 +43,7 @@ LOADS = ("fluid_load_bs", "solid_load_bs", "fluid_load_ls", "solid_load_ls")
 DERIVED = {"fluid_solid_ratio_bs": "fluid_load_fraction_bs", "fluid_solid_ratio_ls": "fluid_load_fraction_ls"}
 PARAMETERS = ("kappa", "width", "speed")
 PARAMETER_UNITS = {"kappa": "m2", "width": "m", "speed": "rad/s"}
+PEAK_LOCATION = "peak_pressure_r"  # the peak's radial position, which says on which surface it sits (``peakgate``)
 POINT_BLOCK = 2048  # points per batched posterior evaluation: bounds the (QoI, point, sample) kernel arrays
 
 
@@ -103,7 +105,7 @@ def merge(datasets: list):
         if len(values) > 1:
             raise ParameterError(f"training datasets differ in {key} ({', '.join(sorted(values))}): one model "
                                  "learns one mesh level of one FOM revision (use --high-fidelity for a second level)")
-    keep = ["status", *(q for q in (*REGRESSED, *DERIVED) if all(q in d.variables for d in datasets))]
+    keep = ["status", *(q for q in (*REGRESSED, *DERIVED, PEAK_LOCATION) if all(q in d.variables for d in datasets))]
     parts = [d.reset_coords()[keep + list(PARAMETERS)].drop_vars("sample", errors="ignore") for d in datasets]
     merged = xr.concat(parts, dim="sample").set_coords(list(PARAMETERS))
     merged.attrs = dict(first)
@@ -148,7 +150,9 @@ class Surrogate:
     feature set per QoI from the initial hyperparameters, keeps the one of largest log
     marginal likelihood and refits it with the restarts), ``restarts``
     (optimiser restarts per fit), ``seed`` (their random state), ``verbose`` (tqdm on stderr).
-    Fitted attributes end in ``_``; ``features_`` is the feature set chosen per QoI.
+    Fitted attributes end in ``_``; ``features_`` is the feature set chosen per QoI.  The peak
+    pressure is one GP in ``posteriors_``, or, where the dataset records the peak's location and
+    both of its branches have enough samples, the ``peakgate.PeakGate`` ``peak_gate_`` instead.
     """
 
     kind = "gp"
@@ -189,19 +193,34 @@ class Surrogate:
         X = {f: self.train_features(f) for f in candidates}
         self.train_outputs_, self.transforms_, self.posteriors_, self.features_ = {}, {}, {}, {}
         self.log_marginal_likelihood_, self.feature_log_marginal_likelihood_, self.variance_scale_ = {}, {}, {}
+        self.peak_gate_ = None
+        on_backing = self._peak_on_backing(dataset, ok)
         for i, q in enumerate(tqdm(REGRESSED, desc="train-gp", unit="qoi", disable=not self.verbose)):
             y = regressed_values(dataset, q, ok)
             kind = tf.choose_transform(y, REGRESSED[q])
             z = tf.forward(kind, y)
-            best, fits = choose_and_fit(X, z, self.restarts, self.seed + i)
             self.train_outputs_[q] = y
             self.transforms_[q] = kind
+            if q == "peak_pressure" and on_backing is not None and kind == "log" and PeakGate.applies(on_backing):
+                self.peak_gate_ = PeakGate.fit(X, z, on_backing, self.restarts, self.seed + i)
+                continue
+            best, fits = choose_and_fit(X, z, self.restarts, self.seed + i)
             self.features_[q] = best
             self.feature_log_marginal_likelihood_[q] = {f: float(g.log_marginal_likelihood_value_)
                                                         for f, g in fits.items()}
             self.log_marginal_likelihood_[q] = float(fits[best].log_marginal_likelihood_value_)
             self.posteriors_[q], self.variance_scale_[q] = fitted_posterior(fits[best], X[best])
         return self
+
+    @staticmethod
+    def _peak_on_backing(dataset, ok: np.ndarray):
+        """Per converged sample, whether its peak pressure sits on the backing surface (None where
+        the dataset does not record the peak's location)."""
+        if PEAK_LOCATION not in dataset.variables:
+            return None
+        from ..params import BearingGeometry
+
+        return on_backing_surface(np.asarray(dataset[PEAK_LOCATION].values, float)[ok], BearingGeometry().inner_radius)
 
     @property
     def n_train(self) -> int:
@@ -226,19 +245,30 @@ class Surrogate:
         self._check_fitted()
         k, w, s = _check_points(kappa, width, speed)
         wanted = tuple(qois or REGRESSED)
-        X = {f: tf.features(k, w, s, self.bounds_, f) for f in {self.features_[q] for q in wanted}}
+        gate = self.peak_gate_ if "peak_pressure" in wanted else None
+        # the QoIs' GPs, with the gate's surface indicator in the peak pressure's place: all on the training set
+        feats = [gate.features["surface"] if gate and q == "peak_pressure" else self.features_[q] for q in wanted]
+        X = {f: tf.features(k, w, s, self.bounds_, f) for f in set(feats) | set(gate.features.values() if gate else ())}
         stack = self._stack(wanted)
         means, stds = [], []
         for start in range(0, k.size, POINT_BLOCK):
-            m, sd = stack.predict(np.stack([X[self.features_[q]][start:start + POINT_BLOCK] for q in wanted]))
+            m, sd = stack.predict(np.stack([X[f][start:start + POINT_BLOCK] for f in feats]))
             means.append(m)
             stds.append(sd)
         m, sd = np.concatenate(means, axis=1), np.concatenate(stds, axis=1)
-        return {q: (m[i], sd[i]) for i, q in enumerate(wanted)}
+        out = {q: (m[i], sd[i]) for i, q in enumerate(wanted)}
+        if gate:
+            out["peak_pressure"] = gate.combine(out["peak_pressure"], X)
+        return out
 
     def _stack(self, qois: tuple) -> PosteriorStack:
-        """The posteriors of ``qois`` stacked for one batched evaluation, built once per set of QoIs."""
-        return self._cached(qois, lambda: PosteriorStack([self.posteriors_[q] for q in qois]))
+        """The posteriors of ``qois`` (the gate's surface indicator for a gated peak pressure) stacked
+        for one batched evaluation, built once per set of QoIs."""
+        def member(q):
+            return self.peak_gate_.posteriors["surface"] if q == "peak_pressure" and self.peak_gate_ else \
+                self.posteriors_[q]
+
+        return self._cached(qois, lambda: PosteriorStack([member(q) for q in qois]))
 
     def _cached(self, key, build):
         """``build()``, computed once per key for the fitted state: the cache is dropped whenever

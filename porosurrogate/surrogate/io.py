@@ -1,13 +1,19 @@
 """Surrogate model files: netCDF-4 written and read with netCDF4 alone (data, never pickle).
 
-Schema ``porosurrogate.surrogate`` version 2.  The global attribute ``kind`` is ``"gp"`` (one
+Schema ``porosurrogate.surrogate`` version 3.  The global attribute ``kind`` is ``"gp"`` (one
 GP per QoI, stored in the root group) or ``"gp-mf"`` (multi-fidelity: the low level's GPs in
 group ``low``, the residual GPs δ with their ``rho`` (qoi) in group ``high``, each group laid
 out as a ``gp`` root).  Dimensions ``qoi`` (regressed QoIs), ``train``, ``feature`` (3),
 ``failed``.  Variables: ``train_kappa``/``train_width``/``train_speed`` (train; SI),
 ``failed_kappa``/... (failed), ``train_outputs`` (qoi, train; SI, untransformed),
 ``constant``, ``noise``, ``z_mean``, ``z_std``, ``log_marginal_likelihood`` (qoi),
-``length_scale`` (qoi, feature), ``alpha`` (qoi, train).  The Cholesky factor of each GP is not
+``length_scale`` (qoi, feature), ``alpha`` (qoi, train).  A peak pressure modelled by its surface
+gate (``peakgate``) is not in ``qoi``; its group ``peak_pressure_gate`` holds ``on_backing`` and
+``train_outputs`` (train), per member (dimension ``member``: surface, backing, contact)
+``constant``, ``noise``, ``z_mean``, ``z_std``, ``length_scale`` (member, feature), and the
+weights ``alpha_surface`` (train), ``alpha_backing`` (backing), ``alpha_contact`` (contact); its
+``metadata`` attribute gives the members' feature sets, log marginal likelihoods and variance
+scales.  The Cholesky factor of each GP is not
 stored (version 1 stored it, n² numbers per QoI): the loader recomputes it from the training
 points and hyperparameters, exactly as the fit does (``Posterior.factored``).
 The global attribute ``metadata`` is a JSON object: QoI names, transforms, units, design
@@ -28,12 +34,15 @@ import numpy as np
 from ..fileschema import check_schema
 from ..params import ParameterError
 from . import transforms as tf
+from .peakgate import BRANCHES, MEMBERS, PeakGate, gate_targets
 from .posterior import Posterior
 
 SCHEMA = "porosurrogate.surrogate"
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 KINDS = ("gp", "gp-mf")
 _PER_QOI = ("constant", "noise", "z_mean", "z_std", "log_marginal_likelihood")
+_HYPER = ("constant", "noise", "z_mean", "z_std")
+GATE_GROUP = "peak_pressure_gate"
 
 
 def _gp_metadata(model) -> str:
@@ -51,6 +60,31 @@ def _gp_metadata(model) -> str:
     }, sort_keys=True)
 
 
+def _variable(g, name, dims, data, units="1") -> None:
+    v = g.createVariable(name, "f8", dims, zlib=True, complevel=4)
+    v.units = units
+    v[...] = data
+
+
+def _write_gate(g, gate: PeakGate, outputs: np.ndarray) -> None:
+    """A ``PeakGate`` into the new subgroup ``GATE_GROUP`` of ``g`` (which holds the ``train`` and
+    ``feature`` dimensions); ``outputs`` are the training samples' peak pressures [Pa]."""
+    gg = g.createGroup(GATE_GROUP)
+    gg.setncattr("metadata", json.dumps({"features": gate.features, "log_marginal_likelihood": gate.log_marginal_likelihood,
+                                         "variance_scale": gate.variance_scale}, sort_keys=True))
+    gg.createDimension("member", len(MEMBERS))
+    for b in BRANCHES:
+        gg.createDimension(b, int(gate.posteriors[b].alpha.size))
+    _variable(gg, "on_backing", ("train",), gate.on_backing.astype(float))
+    _variable(gg, "train_outputs", ("train",), outputs, "Pa")
+    post = [gate.posteriors[m] for m in MEMBERS]
+    for key in _HYPER:
+        _variable(gg, key, ("member",), [getattr(p, key) for p in post])
+    _variable(gg, "length_scale", ("member", "feature"), np.array([p.length_scale for p in post]))
+    for m, dim in zip(MEMBERS, ("train",) + BRANCHES):
+        _variable(gg, f"alpha_{m}", (dim,), gate.posteriors[m].alpha)
+
+
 def _write_gp(g, model, extra=None) -> None:
     """One level's GPs into the netCDF group (or root) ``g``; ``extra`` maps name -> per-QoI values."""
     names = list(model.posteriors_)
@@ -59,24 +93,21 @@ def _write_gp(g, model, extra=None) -> None:
     for dim, size in (("qoi", len(names)), ("train", n), ("feature", 3), ("failed", nf)):
         g.createDimension(dim, size)
 
-    def var(name, dims, data, units="1"):
-        v = g.createVariable(name, "f8", dims, zlib=True, complevel=4)
-        v.units = units
-        v[...] = data
-
     for p in ("kappa", "width", "speed"):
         unit = {"kappa": "m2", "width": "m", "speed": "rad/s"}[p]
-        var(f"train_{p}", ("train",), model.train_inputs_[p], unit)
-        var(f"failed_{p}", ("failed",), model.failed_inputs_[p], unit)
-    var("train_outputs", ("qoi", "train"), np.array([model.train_outputs_[q] for q in names]))
+        _variable(g, f"train_{p}", ("train",), model.train_inputs_[p], unit)
+        _variable(g, f"failed_{p}", ("failed",), model.failed_inputs_[p], unit)
+    _variable(g, "train_outputs", ("qoi", "train"), np.array([model.train_outputs_[q] for q in names]))
     post = [model.posteriors_[q] for q in names]
-    for key in ("constant", "noise", "z_mean", "z_std"):
-        var(key, ("qoi",), [getattr(p, key) for p in post])
-    var("log_marginal_likelihood", ("qoi",), [model.log_marginal_likelihood_[q] for q in names])
-    var("length_scale", ("qoi", "feature"), np.array([p.length_scale for p in post]))
-    var("alpha", ("qoi", "train"), np.array([p.alpha for p in post]))
+    for key in _HYPER:
+        _variable(g, key, ("qoi",), [getattr(p, key) for p in post])
+    _variable(g, "log_marginal_likelihood", ("qoi",), [model.log_marginal_likelihood_[q] for q in names])
+    _variable(g, "length_scale", ("qoi", "feature"), np.array([p.length_scale for p in post]))
+    _variable(g, "alpha", ("qoi", "train"), np.array([p.alpha for p in post]))
     for key, values in (extra or {}).items():
-        var(key, ("qoi",), [values[q] for q in names])
+        _variable(g, key, ("qoi",), [values[q] for q in names])
+    if model.peak_gate_:
+        _write_gate(g, model.peak_gate_, model.train_outputs_["peak_pressure"])
 
 
 def save_surrogate(model, path: str) -> None:
@@ -116,13 +147,15 @@ def _read_gp(g, path: str, model, where: str = "", offset=None, extra=()):
         data = {k: np.asarray(v[...], float) for k, v in g.variables.items()}
     except Exception as exc:
         raise ParameterError(f"{path}{where} is truncated or corrupt ({type(exc).__name__}: {exc})") from None
-    if sorted(names) != sorted(REGRESSED) or dict(meta.get("derived", {})) != DERIVED:
-        raise ParameterError(f"{path}{where} regresses {names}: this porosurrogate expects {list(REGRESSED)}")
+    gated = GATE_GROUP in g.groups
+    if sorted(names + ["peak_pressure"] * gated) != sorted(REGRESSED) or dict(meta.get("derived", {})) != DERIVED:
+        raise ParameterError(f"{path}{where} regresses {names}{' and a gated peak_pressure' * gated}: this "
+                             f"porosurrogate expects {list(REGRESSED)}")
     feats = meta.get("features")
     if not isinstance(feats, dict) or set(feats) != set(names) or not set(feats.values()) <= set(tf.FEATURES):
         raise ParameterError(f"{path}{where}: features {feats!r} must give one of {tf.FEATURES} per QoI")
     bad_tf = {q: t for q, t in meta.get("transforms", {}).items() if t not in tf.TRANSFORMS}
-    if bad_tf or set(meta.get("transforms", {})) != set(names):
+    if bad_tf or set(meta.get("transforms", {})) != set(REGRESSED):
         raise ParameterError(f"{path}{where}: transforms {meta.get('transforms')!r} are not one of "
                              f"{tf.TRANSFORMS} per QoI")
     nq = len(names)
@@ -154,28 +187,75 @@ def _read_gp(g, path: str, model, where: str = "", offset=None, extra=()):
     model.train_outputs_, model.posteriors_, model.log_marginal_likelihood_ = {}, {}, {}
     for i, q in enumerate(names):
         X = model.train_features(model.features_[q])
-        try:
-            post = Posterior.factored(X, data["constant"][i], data["length_scale"][i], data["noise"][i],
-                                      data["z_mean"][i], data["z_std"][i], data["alpha"][i])
-        except np.linalg.LinAlgError:
-            raise ParameterError(f"{path}{where}: the hyperparameters of {q} do not give a positive-definite "
-                                 "kernel matrix (edited file?)") from None
         y = data["train_outputs"][i]
         target = tf.forward(model.transforms_[q], y)
         if offset is not None:
             target = target - offset(q, i, X)
-        z = (target - post.z_mean) / post.z_std
-        if not np.all(np.isfinite(z)):
-            raise ParameterError(f"{path}{where}: the training outputs of {q} are outside its transform's domain "
-                                 "(edited file?)")
-        resid = np.abs(post.L @ (post.L.T @ post.alpha) - z).max()
-        if resid > 1e-6 * max(1.0, np.abs(z).max()):
-            raise ParameterError(f"{path}{where}: the stored weights of {q} do not match its training outputs "
-                                 "and hyperparameters (edited file?)")
-        model.posteriors_[q] = post
+        hyper = {k: data[k][i] for k in _HYPER + ("length_scale",)}
+        model.posteriors_[q] = _checked_posterior(X, hyper, data["alpha"][i], target, f"{path}{where}", q)
         model.train_outputs_[q] = y
         model.log_marginal_likelihood_[q] = float(data["log_marginal_likelihood"][i])
+    model.peak_gate_ = _read_gate(g[GATE_GROUP], model, f"{path}{where} (group {GATE_GROUP})") if gated else None
     return {k: data[k] for k in extra}
+
+
+def _checked_posterior(X, hyper: dict, alpha, target, where: str, what: str) -> Posterior:
+    """The posterior of stored hyperparameters ``hyper`` (constant, noise, z_mean, z_std,
+    length_scale) and weights, refactored (``Posterior.factored``); a one-line ParameterError
+    at ``where`` naming the GP ``what`` unless it is positive definite and the weights solve the
+    kernel system for the latent ``target``."""
+    try:
+        post = Posterior.factored(X, hyper["constant"], hyper["length_scale"], hyper["noise"], hyper["z_mean"],
+                                  hyper["z_std"], alpha)
+    except np.linalg.LinAlgError:
+        raise ParameterError(f"{where}: the hyperparameters of {what} do not give a positive-definite kernel matrix "
+                             "(edited file?)") from None
+    z = (np.asarray(target, float) - post.z_mean) / post.z_std
+    if not np.all(np.isfinite(z)):
+        raise ParameterError(f"{where}: the training outputs of {what} are outside its transform's domain "
+                             "(edited file?)")
+    if np.abs(post.L @ (post.L.T @ post.alpha) - z).max() > 1e-6 * max(1.0, np.abs(z).max()):
+        raise ParameterError(f"{where}: the stored weights of {what} do not match its training outputs and "
+                             "hyperparameters (edited file?)")
+    return post
+
+
+def _read_gate(g, model, where: str) -> PeakGate:
+    """The ``PeakGate`` of the group ``g``, checked like the QoIs' GPs; sets the model's peak-pressure
+    training outputs."""
+    try:
+        meta = json.loads(g.getncattr("metadata"))
+        data = {k: np.asarray(v[...], float) for k, v in g.variables.items()}
+        feats = {m: meta["features"][m] for m in MEMBERS}
+    except Exception as exc:
+        raise ParameterError(f"{where} is truncated or corrupt ({type(exc).__name__}: {exc})") from None
+    if not set(feats.values()) <= set(tf.FEATURES):
+        raise ParameterError(f"{where}: features {feats!r} must give one of {tf.FEATURES} per member")
+    n = model.n_train
+    flags = data.get("on_backing", np.empty(0))
+    if flags.shape != (n,) or not np.all((flags == 0) | (flags == 1)):
+        raise ParameterError(f"{where}: on_backing must hold {n} flags of 0 or 1")
+    on_backing = flags == 1
+    sizes = {"surface": n, "backing": int(on_backing.sum()), "contact": int((~on_backing).sum())}
+    shapes = {"train_outputs": (n,), "length_scale": (len(MEMBERS), 3)} | {k: (len(MEMBERS),) for k in _HYPER} | {
+        f"alpha_{m}": (sizes[m],) for m in MEMBERS}
+    for k, shape in shapes.items():
+        if k not in data or data[k].shape != shape:
+            raise ParameterError(f"{where}: variable {k} has shape {data[k].shape if k in data else None}, "
+                                 f"expected {shape}")
+        if not np.all(np.isfinite(data[k])):
+            raise ParameterError(f"{where}: variable {k} holds non-finite values")
+    y = data["train_outputs"]
+    targets = gate_targets(tf.forward("log", y), on_backing)
+    rows = {"surface": slice(None), "backing": on_backing, "contact": ~on_backing}
+    posteriors = {}
+    for j, m in enumerate(MEMBERS):
+        hyper = {k: data[k][j] for k in _HYPER + ("length_scale",)}
+        posteriors[m] = _checked_posterior(model.train_features(feats[m])[rows[m]], hyper, data[f"alpha_{m}"],
+                                           targets[m], where, f"member {m}")
+    model.train_outputs_["peak_pressure"] = y
+    return PeakGate(on_backing, posteriors, feats, {m: float(v) for m, v in meta["log_marginal_likelihood"].items()},
+                    {m: float(v) for m, v in meta["variance_scale"].items()})
 
 
 def load_surrogate(path: str):
@@ -214,7 +294,7 @@ def load_surrogate(path: str):
             rho = np.asarray(high["rho"][...], float) if "rho" in high.variables else None  # checked in _read_gp
 
             def offset(q, i, X):
-                return rho[i] * low.posteriors_[q].predict(X)[0]
+                return rho[i] * low.latent(*(model.train_inputs_[p] for p in ("kappa", "width", "speed")), [q])[q][0]
 
             stored = _read_gp(high, path, model, where=" (group high)", offset=offset, extra=("rho",))
             model.rho_ = {q: float(r) for q, r in zip(model.posteriors_, stored["rho"])}

@@ -58,6 +58,9 @@ class MultiFidelitySurrogate(Surrogate):
         self.train_inputs_ = {p: raw[p][ok] for p in PARAMETERS}
         self.failed_inputs_ = {p: np.concatenate([lo.failed_inputs_[p], raw[p][status == 1]]) for p in PARAMETERS}
         self.features_ = dict(lo.features_)
+        self.peak_gate_ = None
+        if lo.peak_gate_:  # δ of a gated peak pressure takes the features of its dominant (backing) branch
+            self.features_["peak_pressure"] = lo.peak_gate_.features["backing"]
         self.mesh_level_ = str(high.attrs.get("mesh_level", "unknown"))
         self.fom_source_sha256_ = str(high.attrs.get("fom_source_sha256", "unrecorded"))
         self.units_ = dict(lo.units_)
@@ -71,7 +74,7 @@ class MultiFidelitySurrogate(Surrogate):
                 raise ParameterError(f"high-fidelity QoI {q} has values outside the low level's {self.transforms_[q]} "
                                      "transform (or non-finite values)")
             X = self.train_features(self.features_[q])
-            m_lo, _ = lo.posteriors_[q].predict(X)
+            m_lo = lo.latent(*(self.train_inputs_[p] for p in PARAMETERS), [q])[q][0]
 
             # (rho, mean) by generalised least squares under the residual GP's covariance, which is
             # refitted after each update (Le Gratiet & Garnier's universal co-kriging estimate)
