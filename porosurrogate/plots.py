@@ -62,8 +62,8 @@ _AXIS_SCALE = {"kappa": 1.0, "width": 1e3, "speed": 1.0}  # width shown in mm
 
 
 def plot_design_map(model, m: dict, path: str) -> None:
-    """Design-space map: filled contours of the QoI's mean, labelled contour lines of peak
-    pressure [kPa], hatching where the 95 % interval is wider than the threshold, the
+    """Design-space map: filled contours of the QoI's mean, labelled contour lines of the peak
+    pressure's median [kPa], hatching where the 95 % interval is wider than the threshold, the
     extrapolation region outlined, a fluid load fraction's level 1 dotted where the map crosses
     it (beyond it the solid load is tensile), training points (filled: within an eighth of the third
     parameter's range of the slice) and failed samples marked."""
@@ -121,7 +121,7 @@ def plot_design_map(model, m: dict, path: str) -> None:
     ax.set_title(f"{m['qoi']} at {third} = {shown:.3g} {tunit} ({trained})", fontsize=9)
     thr = (f"{m['threshold']:g}" if m["threshold_kind"] == "absolute" else f"{m['threshold']:.0%} of the mean")
     handles = [
-        Line2D([], [], color="0.4", lw=0.8, label="peak pressure [kPa] (white lines)"),
+        Line2D([], [], color="0.4", lw=0.8, label="peak pressure [kPa], GP median (white lines)"),
         Patch(facecolor="none", edgecolor="black", hatch="///", label=f"95 % interval wider than {thr}"),
         Line2D([], [], color="red", ls="--", label="extrapolation region"),
         Line2D([], [], ls="", marker="o", mfc="white", mec="black", label="training samples near this slice"),

@@ -331,6 +331,33 @@ def test_peak_gate_widens_where_the_surface_is_uncertain(gated):
         np.testing.assert_array_equal(sd[sure], sb[sure])
 
 
+def test_prediction_in_point_blocks_equals_one_block(gated, monkeypatch):
+    """The batched evaluation in blocks of points (gate included) gives what one block gives, to
+    the round-off of the GEMM form of the squared distances, which BLAS blocks by the batch's size."""
+    from porosurrogate.surrogate import gp
+
+    rng = np.random.default_rng(8)
+    pts = (10 ** rng.uniform(-17, -12, 50), rng.uniform(1.5e-3, 8e-3, 50), 10 ** rng.uniform(-1, 1, 50))
+    whole = gated.latent(*pts)
+    monkeypatch.setattr(gp, "POINT_BLOCK", 7)
+    for q, (m, s) in gated.latent(*pts).items():
+        np.testing.assert_allclose(m, whole[q][0], rtol=1e-8, atol=1e-8, err_msg=q)
+        # (a deviation ~1e-5 at a training point is c + σ²_n − ‖v‖² after cancellation: absolute round-off)
+        np.testing.assert_allclose(s, whole[q][1], rtol=1e-8, atol=1e-6, err_msg=q)
+
+
+def test_median_from_the_means_alone_equals_predict(gated):
+    """``median`` (latent means only, no variance product) is ``predict``'s median, for a gated
+    model and for the shipped multi-fidelity one."""
+    rng = np.random.default_rng(9)
+    pts = (10 ** rng.uniform(-17, -12, 40), rng.uniform(1.5e-3, 8e-3, 40), 10 ** rng.uniform(-1, 1, 40))
+    for model in (gated, Surrogate.load(DEFAULT_MODEL)):
+        full, med = model.predict(*pts, warn=False), model.median(*pts)
+        assert set(med) == set(model.qoi_names)
+        for q in model.qoi_names:
+            np.testing.assert_allclose(med[q], full[q]["median"], rtol=1e-12, err_msg=q)
+
+
 def test_peak_gate_save_load_and_bad_files(gated, tmp_path):
     path = str(tmp_path / "gated.nc")
     gated.save(path)
@@ -449,7 +476,7 @@ def test_map_cli(tmp_path, capsys):
     summary = json.loads(capsys.readouterr().out)
     assert png.stat().st_size > 10_000 and summary["width"] == 4e-3
     with xr.open_dataset(nc) as ds:
-        assert ds["fluid_load_fraction_bs_mean"].shape == (30, 30)
+        assert ds["fluid_load_fraction_bs_mean"].shape == ds["peak_pressure_median"].shape == (30, 30)
         assert ds["kappa"].attrs["units"] == "m2" and ds["fluid_load_fraction_bs_lower95"].attrs["units"] == "1"
         assert np.all(ds["fluid_load_fraction_bs_lower95"] <= ds["fluid_load_fraction_bs_upper95"])
     for argv in (["--x", "width", "--y", "width"], ["--width", "4e-3"], ["--resolution", "1"],

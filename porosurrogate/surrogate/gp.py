@@ -240,8 +240,9 @@ class Surrogate:
         if not hasattr(self, "posteriors_"):
             raise ParameterError("this Surrogate is not fitted: call fit(dataset) or Surrogate.load(path)")
 
-    def latent(self, kappa, width, speed, qois=None) -> dict:
-        """{qoi: (m, s)} latent Gaussian per point, for the regressed QoIs ``qois`` (default all)."""
+    def latent(self, kappa, width, speed, qois=None, std: bool = True) -> dict:
+        """{qoi: (m, s)} latent Gaussian per point, for the regressed QoIs ``qois`` (default all);
+        without ``std``, {qoi: (m, None)}: the means alone, at a fraction of the cost."""
         self._check_fitted()
         k, w, s = _check_points(kappa, width, speed)
         wanted = tuple(qois or REGRESSED)
@@ -252,14 +253,18 @@ class Surrogate:
         stack = self._stack(wanted)
         means, stds = [], []
         for start in range(0, k.size, POINT_BLOCK):
-            m, sd = stack.predict(np.stack([X[f][start:start + POINT_BLOCK] for f in feats]))
+            block = {f: a[start:start + POINT_BLOCK] for f, a in X.items()}
+            m, sd = stack.predict(np.stack([block[f] for f in feats]), std)
+            if gate:
+                j = wanted.index("peak_pressure")
+                m[j], s_j = gate.combine((m[j], None if sd is None else sd[j]), block, std)
+                if std:
+                    sd[j] = s_j
             means.append(m)
             stds.append(sd)
-        m, sd = np.concatenate(means, axis=1), np.concatenate(stds, axis=1)
-        out = {q: (m[i], sd[i]) for i, q in enumerate(wanted)}
-        if gate:
-            out["peak_pressure"] = gate.combine(out["peak_pressure"], X)
-        return out
+        m = np.concatenate(means, axis=1)
+        sd = np.concatenate(stds, axis=1) if std else [None] * len(wanted)
+        return {q: (m[i], sd[i]) for i, q in enumerate(wanted)}
 
     def _stack(self, qois: tuple) -> PosteriorStack:
         """The posteriors of ``qois`` (the gate's surface indicator for a gated peak pressure) stacked
@@ -286,11 +291,7 @@ class Surrogate:
         Warns (``ExtrapolationWarning``) when a point lies outside the training box or
         nearest to a failed training sample (``extrapolation``); ``warn=False`` skips that check,
         for callers that report ``extrapolation`` themselves (``query``, ``map``)."""
-        wanted = list(qois) if qois is not None else self.qoi_names
-        unknown = [q for q in wanted if q not in self.qoi_names]
-        if unknown:
-            raise ParameterError(f"unknown QoI {unknown[0]!r}: expected one of {', '.join(self.qoi_names)}")
-        need = sorted({DERIVED.get(q, q) for q in wanted}, key=list(REGRESSED).index)
+        wanted, need = self._wanted(qois)
         lat = self.latent(kappa, width, speed, need)
         flags = self.extrapolation(kappa, width, speed) if warn else np.zeros(0, bool)
         if flags.any():
@@ -309,6 +310,26 @@ class Surrogate:
             if q in DERIVED:
                 out[q] = self._ratio(*lat[DERIVED[q]], self.transforms_[DERIVED[q]])
         return {q: out[q] for q in wanted}
+
+    def median(self, kappa, width, speed, qois=None) -> dict:
+        """{qoi: median T⁻¹(m)} arrays over the points (SI units), from the latent means alone: no
+        product with L⁻ᵀ, for uses that need no interval (a map's contour lines); a ratio is
+        f/(1 − f) of its fraction's median.  No extrapolation check."""
+        wanted, need = self._wanted(qois)
+        lat = self.latent(kappa, width, speed, need, std=False)
+        out = {}
+        for q in wanted:
+            f = tf.inverse(self.transforms_[DERIVED.get(q, q)], lat[DERIVED.get(q, q)][0])
+            out[q] = f / (1.0 - f) if q in DERIVED else f
+        return out
+
+    def _wanted(self, qois) -> tuple[list, list]:
+        """(the QoIs asked for, default all; the regressed QoIs they need), checked by name."""
+        wanted = list(qois) if qois is not None else self.qoi_names
+        unknown = [q for q in wanted if q not in self.qoi_names]
+        if unknown:
+            raise ParameterError(f"unknown QoI {unknown[0]!r}: expected one of {', '.join(self.qoi_names)}")
+        return wanted, sorted({DERIVED.get(q, q) for q in wanted}, key=list(REGRESSED).index)
 
     @staticmethod
     def _ratio(m, s, kind) -> dict:

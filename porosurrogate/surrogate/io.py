@@ -294,7 +294,7 @@ def load_surrogate(path: str):
             rho = np.asarray(high["rho"][...], float) if "rho" in high.variables else None  # checked in _read_gp
 
             def offset(q, i, X):
-                return rho[i] * low.latent(*(model.train_inputs_[p] for p in ("kappa", "width", "speed")), [q])[q][0]
+                return rho[i] * low.latent(*(model.train_inputs_[p] for p in ("kappa", "width", "speed")), [q], std=False)[q][0]
 
             stored = _read_gp(high, path, model, where=" (group high)", offset=offset, extra=("rho",))
             model.rho_ = {q: float(r) for q, r in zip(model.posteriors_, stored["rho"])}

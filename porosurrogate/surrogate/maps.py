@@ -39,8 +39,8 @@ def design_map(model, x: str, y: str, qoi: str, fixed: float | None = None, reso
     """Gridded prediction of ``qoi`` (and ``contour_qoi``) over parameters ``x`` and ``y``.
 
     Returns a dict with the axes, the third parameter and its value, and (ny, nx) arrays:
-    ``mean``, ``median``, ``lower95``, ``upper95`` of ``qoi``, ``contour`` (mean of
-    ``contour_qoi``), ``extrapolation`` and ``uncertain`` (booleans)."""
+    ``mean``, ``median``, ``lower95``, ``upper95`` of ``qoi``, ``contour`` (median of
+    ``contour_qoi``, from the latent means alone), ``extrapolation`` and ``uncertain`` (booleans)."""
     for name in (x, y):
         if name not in PARAMETERS:
             raise ParameterError(f"map axis {name!r}: expected one of {', '.join(PARAMETERS)}")
@@ -60,7 +60,8 @@ def design_map(model, x: str, y: str, qoi: str, fixed: float | None = None, reso
     ax, ay = axis(model, x, int(resolution)), axis(model, y, int(resolution))
     gx, gy = np.meshgrid(ax, ay)
     args = {x: gx.ravel(), y: gy.ravel(), third: np.full(gx.size, value)}
-    pred = model.predict(args["kappa"], args["width"], args["speed"], [qoi, contour_qoi], warn=False)
+    pred = model.predict(args["kappa"], args["width"], args["speed"], [qoi], warn=False)
+    contour = model.median(args["kappa"], args["width"], args["speed"], [contour_qoi])[contour_qoi]
     flags = model.extrapolation(args["kappa"], args["width"], args["speed"])
     width = pred[qoi]["upper95"] - pred[qoi]["lower95"]
     limit = thr if is_fraction(qoi) else thr * np.abs(pred[qoi]["mean"])
@@ -70,7 +71,7 @@ def design_map(model, x: str, y: str, qoi: str, fixed: float | None = None, reso
            "threshold_kind": "absolute" if is_fraction(qoi) else "relative to |mean|",
            "units": model.units_[qoi], "contour_units": model.units_[contour_qoi],
            "extrapolation": flags.reshape(shape), "uncertain": (width > limit).reshape(shape),
-           "contour": pred[contour_qoi]["mean"].reshape(shape)}
+           "contour": contour.reshape(shape)}
     for b in ("mean", "median", "lower95", "upper95"):
         out[b] = pred[qoi][b].reshape(shape)
     return out
@@ -86,7 +87,7 @@ def to_xarray(m: dict):
     q = m["qoi"]
     data = {f"{q}_{b}": (dims, m[b], {"units": m["units"], "long_name": f"{q}, {b} of the GP predictive"})
             for b in ("mean", "median", "lower95", "upper95")}
-    data[f"{m['contour_qoi']}_mean"] = (dims, m["contour"], {"units": m["contour_units"]})
+    data[f"{m['contour_qoi']}_median"] = (dims, m["contour"], {"units": m["contour_units"]})
     data["extrapolation"] = (dims, m["extrapolation"].astype("i1"),
                              {"units": "1", "long_name": "outside the training box or nearest a failed sample"})
     data["uncertain"] = (dims, m["uncertain"].astype("i1"),

@@ -74,7 +74,7 @@ class MultiFidelitySurrogate(Surrogate):
                 raise ParameterError(f"high-fidelity QoI {q} has values outside the low level's {self.transforms_[q]} "
                                      "transform (or non-finite values)")
             X = self.train_features(self.features_[q])
-            m_lo = lo.latent(*(self.train_inputs_[p] for p in PARAMETERS), [q])[q][0]
+            m_lo = lo.latent(*(self.train_inputs_[p] for p in PARAMETERS), [q], std=False)[q][0]
 
             # (rho, mean) by generalised least squares under the residual GP's covariance, which is
             # refitted after each update (Le Gratiet & Garnier's universal co-kriging estimate)
@@ -102,14 +102,14 @@ class MultiFidelitySurrogate(Surrogate):
         return ({p: np.concatenate([lo.train_inputs_[p], self.train_inputs_[p]]) for p in PARAMETERS},
                 self.failed_inputs_)
 
-    def latent(self, kappa, width, speed, qois=None) -> dict:
-        """{qoi: (m, s)}: ρ m_lo + m_δ and √(ρ² s_lo² + s_δ²) per point."""
+    def latent(self, kappa, width, speed, qois=None, std: bool = True) -> dict:
+        """{qoi: (m, s)}: ρ m_lo + m_δ and √(ρ² s_lo² + s_δ²) per point (s None without ``std``)."""
         self._check_fitted()
-        lo = self.low_.latent(kappa, width, speed, qois)
-        hi = Surrogate.latent(self, kappa, width, speed, qois)
+        lo = self.low_.latent(kappa, width, speed, qois, std)
+        hi = Surrogate.latent(self, kappa, width, speed, qois, std)
         out = {}
         for q, (m_l, s_l) in lo.items():
             m_d, s_d = hi[q]
             r = self.rho_[q]
-            out[q] = (r * m_l + m_d, np.sqrt((r * s_l) ** 2 + s_d ** 2))
+            out[q] = (r * m_l + m_d, np.sqrt((r * s_l) ** 2 + s_d ** 2) if std else None)
         return out

@@ -77,13 +77,17 @@ class PeakGate:
             post[member], lam[member] = fitted_posterior(fits[best], Xm[best])
         return cls(np.asarray(on_backing, bool), post, feats, lml, lam)
 
-    def combine(self, surface: tuple, X: dict) -> tuple[np.ndarray, np.ndarray]:
+    def combine(self, surface: tuple, X: dict, std: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
         """Latent (m, s) per point from the surface member's (m_t, s_t) ``surface`` and the query
-        features ``X`` {set: (m, 3)} (module docstring)."""
+        features ``X`` {set: (m, 3)} (module docstring); without ``std`` the means alone (m, None)
+        from the surface member's mean m_t."""
         m_t, s_t = surface
-        (m_b, s_b), (m_c, s_c) = (self.posteriors[b].predict(X[self.features[b]]) for b in BRANCHES)
+        (m_b, s_b), (m_c, s_c) = (self.posteriors[b].predict(X[self.features[b]], std) for b in BRANCHES)
         contact = m_t > 0.0
-        m, s = np.where(contact, m_c, m_b), np.where(contact, s_c, s_b)
+        m = np.where(contact, m_c, m_b)
+        if not std:
+            return m, None
+        s = np.where(contact, s_c, s_b)
         lower = np.minimum(m_b - tf.Z95 * s_b, m_c - tf.Z95 * s_c)
         upper = np.maximum(m_b + tf.Z95 * s_b, m_c + tf.Z95 * s_c)
         covering = np.maximum(m - lower, upper - m) / tf.Z95

@@ -111,11 +111,12 @@ class Posterior:
         post.alpha = np.linalg.solve(post.L.T, np.linalg.solve(post.L, z))
         return post
 
-    def predict(self, Xs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Latent predictive mean and standard deviation at the rows of Xs (m, d): the stack of
-        this one posterior, so that it and a ``PosteriorStack`` holding it agree bit for bit."""
-        m, s = self._alone().predict(np.asarray(Xs, float)[None])
-        return m[0], s[0]
+    def predict(self, Xs: np.ndarray, std: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
+        """Latent predictive mean and standard deviation (None if not ``std``) at the rows of Xs
+        (m, d): the stack of this one posterior, so that it and a ``PosteriorStack`` holding it
+        agree bit for bit."""
+        m, s = self._alone().predict(np.asarray(Xs, float)[None], std)
+        return m[0], None if s is None else s[0]
 
     def standardised(self, Xs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``PosteriorStack.standardised`` of this one posterior: k*ᵀα, v = L⁻¹k* (m, n) and c + σ²_n − ‖v‖²."""
@@ -167,13 +168,21 @@ class PosteriorStack:
     def standardised(self, Xs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """At the query features Xs (Q, m, d), in standardised latent units: the means k*ᵀα (Q, m),
         v = L⁻¹k* (Q, m, n) and the variances c + σ²_n − ‖v‖² (Q, m)."""
-        a = Xs / self.length_scale
-        Ks = self.constant[:, :, None] * matern52_of_squared_distance(
-            (a * a).sum(-1)[:, :, None] + self.X_sq - 2.0 * a @ self.X_scaled.transpose(0, 2, 1))
+        Ks = self._cross_kernel(Xs)
         v = np.concatenate([Ks[:, :, :hi] @ block for hi, block in self.LinvT_blocks], axis=-1)
         return (Ks @ self.alpha)[:, :, 0], v, self.constant + self.noise - (v * v).sum(-1)
 
-    def predict(self, Xs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Latent means and standard deviations (Q, m) at the query features Xs (Q, m, d)."""
+    def _cross_kernel(self, Xs: np.ndarray) -> np.ndarray:
+        """c k(x*, X) (Q, m, n) between the query features Xs (Q, m, d) and the training features."""
+        a = Xs / self.length_scale
+        return self.constant[:, :, None] * matern52_of_squared_distance(
+            (a * a).sum(-1)[:, :, None] + self.X_sq - 2.0 * a @ self.X_scaled.transpose(0, 2, 1))
+
+    def predict(self, Xs: np.ndarray, std: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
+        """Latent means and standard deviations (Q, m) at the query features Xs (Q, m, d); without
+        ``std`` the means alone (None for the deviations), which skips the product with L⁻ᵀ, the
+        O(n²) part of the cost."""
+        if not std:
+            return self.z_mean + self.z_std * (self._cross_kernel(Xs) @ self.alpha)[:, :, 0], None
         mean, _, var = self.standardised(Xs)
         return self.z_mean + self.z_std * mean, self.z_std * np.sqrt(np.maximum(var, 0.0))
