@@ -1,7 +1,7 @@
 """Benchmark of the GP surrogate: speed (in-process and from the shell) and accuracy against
 plain baselines on the same test set, in one process.
 
-    python bench/surrogate.py [--train TRAIN.nc ...] [--test datasets/bearing_test.nc]
+    python bench/surrogate.py [--train TRAIN.nc ...] [--test datasets/bearing_test.nc] [--speed-only]
 
 (default training data: the shipped coarse model's, ``bearing_train.nc``, ``bearing_train_ext.nc``,
 ``bearing_train_ext2.nc`` and ``bearing_train_ext3.nc``)
@@ -134,6 +134,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--train", nargs="+", default=SHIPPED_COARSE)
     ap.add_argument("--test", default=os.path.join(ROOT, "datasets", "bearing_test.nc"))
+    ap.add_argument("--speed-only", action="store_true", help="the speed table alone (no accuracy table)")
     args = ap.parse_args()
     train, test = merge([open_dataset(p) for p in args.train]), open_dataset(args.test)
 
@@ -163,7 +164,7 @@ def main():
     for name, t, target in (("one query, in process (all 12 QoIs)", q1, 2e-3),
                             ("the same, shipped coarse model loaded from file", q_file, 2e-3),
                             ("the same, shipped multi-fidelity model", q_mf, 2e-3),
-                            ("100 x 100 map, in process (2 QoIs + flags)", map_t, 1.0),
+                            ("100 x 100 map, in process (QoI, contour, flags)", map_t, 1.0),
                             ("fit on the first 128 samples (auto, 5 restarts)", fit_128, 60.0),
                             (f"fit on all {model.n_train} (auto, 5 restarts)", fit_time, float("nan")),
                             ("`porosurrogate query` from the shell", query_t, 1.5),
@@ -172,6 +173,8 @@ def main():
         shown = f"{target:>7.3g}s" if np.isfinite(target) else f"{'-':>8}"
         print(f"| {name:<48} | {t:>9.4g}s | {shown} |")
     print(f"shell query / numpy import = {query_t / numpy_t:.2f}")
+    if args.speed_only:
+        return
 
     # ------------------------------------------------------------------ accuracy
     from sklearn.gaussian_process import GaussianProcessRegressor
