@@ -387,6 +387,14 @@ def test_peak_gate_save_load_and_bad_files(gated, tmp_path):
         Surrogate.load(str(q))
 
 
+def test_adaptive_sampling_refuses_a_gated_peak_pressure(gated):
+    from porosurrogate.surrogate.acquisition import propose
+
+    with pytest.raises(ParameterError, match="gated"):
+        propose(gated, "peak_pressure", 2, n_candidates=64)
+    assert propose(gated, "fluid_load_fraction_bs", 2, n_candidates=64)["kappa"].shape == (2,)
+
+
 def test_multifidelity_over_a_gated_low_level(tmp_path):
     """A gated coarse level feeds co-kriging through its latent Gaussian, and saves and loads."""
     from porosurrogate.surrogate import MultiFidelitySurrogate

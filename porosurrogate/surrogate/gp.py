@@ -3,7 +3,9 @@
 One scikit-learn ``GaussianProcessRegressor`` per QoI (kernel ``c · Matérn-5/2(ℓ₁, ℓ₂, ℓ₃)
 + σ²_n``, ``normalize_y``, restarts of the marginal-likelihood fit) on unit-cube features
 of (κ, w, Ω) (``transforms.features``; by default, per QoI, the feature set of largest log
-marginal likelihood), in a latent output z = T(y) (``transforms``).
+marginal likelihood), in a latent output z = T(y) (``transforms``).  The peak pressure, where
+the training data record its location, is one of two branches picked by the surface it sits on
+(``peakgate``: three GPs of the same kind).
 Fitting uses scikit-learn; prediction uses the stored posterior (``posterior.Posterior``)
 and numpy alone, so a query does not import scikit-learn, xarray or the finite-element code.
 
