@@ -249,8 +249,7 @@ class Surrogate:
         k, w, s = _check_points(kappa, width, speed)
         wanted = tuple(qois or REGRESSED)
         gate = self.peak_gate_ if "peak_pressure" in wanted else None
-        # the QoIs' GPs, with the gate's surface indicator in the peak pressure's place: all on the training set
-        feats = [gate.features["surface"] if gate and q == "peak_pressure" else self.features_[q] for q in wanted]
+        feats = [self._member(q)[1] for q in wanted]
         X = {f: tf.features(k, w, s, self.bounds_, f) for f in set(feats) | set(gate.features.values() if gate else ())}
         stack = self._stack(wanted)
         means, stds = [], []
@@ -268,14 +267,17 @@ class Surrogate:
         sd = np.concatenate(stds, axis=1) if std else [None] * len(wanted)
         return {q: (m[i], sd[i]) for i, q in enumerate(wanted)}
 
-    def _stack(self, qois: tuple) -> PosteriorStack:
-        """The posteriors of ``qois`` (the gate's surface indicator for a gated peak pressure) stacked
-        for one batched evaluation, built once per set of QoIs."""
-        def member(q):
-            return self.peak_gate_.posteriors["surface"] if q == "peak_pressure" and self.peak_gate_ else \
-                self.posteriors_[q]
+    def _member(self, q: str) -> tuple[Posterior, str]:
+        """(posterior, feature set) of the stacked GP that stands for ``q``: the gate's surface
+        indicator in a gated peak pressure's place (all of them on the whole training set)."""
+        if q == "peak_pressure" and self.peak_gate_:
+            return self.peak_gate_.posteriors["surface"], self.peak_gate_.features["surface"]
+        return self.posteriors_[q], self.features_[q]
 
-        return self._cached(qois, lambda: PosteriorStack([member(q) for q in qois]))
+    def _stack(self, qois: tuple) -> PosteriorStack:
+        """The posteriors of ``qois`` (``_member``) stacked for one batched evaluation, built once
+        per set of QoIs."""
+        return self._cached(qois, lambda: PosteriorStack([self._member(q)[0] for q in qois]))
 
     def _cached(self, key, build):
         """``build()``, computed once per key for the fitted state: the cache is dropped whenever

@@ -70,8 +70,8 @@ def _write_gate(g, gate: PeakGate, outputs: np.ndarray) -> None:
     """A ``PeakGate`` into the new subgroup ``GATE_GROUP`` of ``g`` (which holds the ``train`` and
     ``feature`` dimensions); ``outputs`` are the training samples' peak pressures [Pa]."""
     gg = g.createGroup(GATE_GROUP)
-    gg.setncattr("metadata", json.dumps({"features": gate.features, "log_marginal_likelihood": gate.log_marginal_likelihood,
-                                         "variance_scale": gate.variance_scale}, sort_keys=True))
+    gg.setncattr("metadata", json.dumps({"features": gate.features, "variance_scale": gate.variance_scale,
+                                         "log_marginal_likelihood": gate.log_marginal_likelihood}, sort_keys=True))
     gg.createDimension("member", len(MEMBERS))
     for b in BRANCHES:
         gg.createDimension(b, int(gate.posteriors[b].alpha.size))
@@ -294,7 +294,8 @@ def load_surrogate(path: str):
             rho = np.asarray(high["rho"][...], float) if "rho" in high.variables else None  # checked in _read_gp
 
             def offset(q, i, X):
-                return rho[i] * low.latent(*(model.train_inputs_[p] for p in ("kappa", "width", "speed")), [q], std=False)[q][0]
+                points = (model.train_inputs_[p] for p in ("kappa", "width", "speed"))
+                return rho[i] * low.latent(*points, [q], std=False)[q][0]
 
             stored = _read_gp(high, path, model, where=" (group high)", offset=offset, extra=("rho",))
             model.rho_ = {q: float(r) for q, r in zip(model.posteriors_, stored["rho"])}
