@@ -1,5 +1,6 @@
-"""Benchmark of reduced Newton's lagged cells tangent (``rom.solve.reduced_newton``, ``refresh``)
-and of the error indicator's step with the solve's lagged cells tangent.
+"""Benchmark of reduced Newton's lagged cells tangent (``rom.solve.reduced_newton``, ``refresh``),
+of split Newton (``rom.solve.split_newton``, the reduced model's first solver) and of the error
+indicator's step with the solve's lagged cells tangent.
 
     python bench/rom_newton.py --rom ROM.nc --test datasets/bearing_test.nc [--refresh 0,0.5,0.8,0.9]
 
@@ -10,7 +11,9 @@ term's tangent at every iterate), the baseline of the ratios.  Prints a table: m
 time and its ratio to the baseline's (over the points where both converge), median counts of
 full tangents / surface-only tangents / residuals, failures, and the largest difference of the
 root from the baseline's.  Every lagged run projects the lagged cells tangent in single
-precision (the default); the row "DEFAULT, double" is the default ``refresh`` with it in double.
+precision (the default); the row "DEFAULT, double" is the default ``refresh`` with it in double;
+the row "split" is split Newton (its "full tangents" are cells tangents, its "surface tangents"
+the inner iterations'; "residuals", the length of the residual history in every row, counts its outer steps).
 Then, at the default ``refresh``'s roots, the hierarchical indicator
 with its own cells tangent (baseline) and with the leading-half block of the solve's lagged one:
 median times, their ratio, and the largest relative change of the indicator's value.
@@ -26,7 +29,7 @@ import inspect
 
 import numpy as np
 
-from porosurrogate.rom.solve import reduced_newton
+from porosurrogate.rom.solve import reduced_newton, split_newton
 
 DEFAULT_REFRESH = inspect.signature(reduced_newton).parameters["refresh"].default
 
@@ -52,6 +55,7 @@ def main(argv=None) -> int:
     if values[0] != 0.0:
         values.insert(0, 0.0)
     values.append("double")  # the default refresh, lagged tangent in double precision
+    values.append("split")
     idx = np.flatnonzero(ds["status"].values == 0)
     res = {v: [] for v in values}  # per point: (seconds, tangents, surface tangents, residuals, q) or None
     ind = []  # per converged point of the default refresh: (own seconds, lagged seconds, own, lagged)
@@ -65,9 +69,12 @@ def main(argv=None) -> int:
                 _, q0, _ = rom.start_coordinates(op, k, w, om)
                 t0 = time.perf_counter()
                 try:
-                    q, info = reduced_newton(op, q0, atol=rom.meta["atol"],
-                                             refresh=DEFAULT_REFRESH if v == "double" else v,
-                                             lagged_single=v != "double")
+                    if v == "split":
+                        q, info = split_newton(op, q0, atol=rom.meta["atol"])
+                    else:
+                        q, info = reduced_newton(op, q0, atol=rom.meta["atol"],
+                                                 refresh=DEFAULT_REFRESH if v == "double" else v,
+                                                 lagged_single=v != "double")
                     res[v].append((time.perf_counter() - t0, info["tangents"], info["surface_tangents"],
                                    len(info["history"]), q))
                     if v == DEFAULT_REFRESH:
@@ -94,7 +101,8 @@ def main(argv=None) -> int:
         tb = np.median([base[j][0] for j in both])
         dq = max(np.linalg.norm(res[v][j][4] - base[j][4]) / np.linalg.norm(base[j][4]) for j in both)
         med = [np.median([r[c] for r in ok]) for c in (1, 2, 3)]
-        name = f"{DEFAULT_REFRESH:g}, double" if v == "double" else f"{v:g}{' (plain)' if v == 0 else ''}"
+        name = (v if v == "split" else f"{DEFAULT_REFRESH:g}, double" if v == "double"
+                else f"{v:g}{' (plain)' if v == 0 else ''}")
         print(f"| {name} | {t:.3f} | {t / tb:.2f} | {med[0]:g} | {med[1]:g} | "
               f"{med[2]:g} | {idx.size - len(ok)} | {dq:.1e} |")
     own_t, lag_t = np.median([i[0] for i in ind]), np.median([i[1] for i in ind])

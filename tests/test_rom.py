@@ -229,6 +229,29 @@ def test_lagged_cells_tangent_reaches_the_plain_newton_root(rom):
     assert np.linalg.norm(q_lag - q_plain) <= 1e-6 * np.linalg.norm(q_plain)
 
 
+def test_split_newton_reaches_the_plain_newton_root_in_fewer_outer_steps(rom):
+    """The surface terms' evaluation on their own DOFs equals their part of the full evaluation;
+    split Newton (inner iterations on the surface terms, the cells linearised) lands on plain
+    Newton's root with fewer outer steps, each one exact cells residual."""
+    from porosurrogate.rom.solve import reduced_newton, split_newton
+
+    k, w, om = 2e-15, 4.1e-3, 1.3
+    _, op = rom.operator(k, w, om)
+    q0 = rom.arrays["train_q"][rom.nearest(k, w, om)]
+    parts = op.evaluate_terms(q0, list(op.weights))
+    r_surf, K_surf = op.evaluate_surface(q0)
+    scale = np.abs(parts["cells"][0]).max()
+    np.testing.assert_allclose(r_surf, parts["film"][0] + parts["contact"][0], rtol=0, atol=1e-12 * scale)
+    np.testing.assert_allclose(K_surf, parts["film"][1] + parts["contact"][1], rtol=0,
+                               atol=1e-12 * np.abs(K_surf).max())
+    q_plain, plain = reduced_newton(op, q0, atol=rom.meta["atol"], refresh=0.0)
+    q_split, split = split_newton(op, q0, atol=rom.meta["atol"])
+    assert split["history"][-1] <= rom.meta["atol"]
+    assert split["iterations"] < plain["iterations"] and split["tangents"] <= plain["tangents"]
+    assert split["inner_iterations"] >= split["iterations"]
+    assert np.linalg.norm(q_split - q_plain) <= 1e-6 * np.linalg.norm(q_plain)
+
+
 def test_continuation_fallback_lands_on_the_direct_root_and_fails_fast_at_its_start(rom, train_ds, few):
     """The continuation (the fallback after Newton fails) starts from the reduced solution at the
     training sample's own parameters and ends on the root that direct Newton finds; when Newton

@@ -8,6 +8,7 @@ the choices.
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from dataclasses import dataclass, field
@@ -16,7 +17,7 @@ import numpy as np
 from ..params import WIDTH_RANGE, BearingGeometry, Material, ParameterError, _check
 from .reduced import ReducedOperator
 from .sampled import W_REF, SampledBearing
-from .solve import reduced_newton
+from .solve import reduced_newton, split_newton
 
 KIND = "rom"
 DEFAULT_TOL = None  # POD truncation by energy: off by default (the default is DEFAULT_SIZE)
@@ -282,14 +283,17 @@ class ReducedModel:
         sb, op = self.operator(kappa, width, speed)
         i0, q0, r0 = self.start_coordinates(op, kappa, width, speed, start)
         label = f"reduced solve kappa={kappa:.3e} m^2 width={width:.4g} m speed={speed:.4g} rad/s"
-        steps = 1
-        try:
-            q, info = reduced_newton(op, q0, atol=self.meta["atol"], label=label, r0=r0)
-        except ConvergenceError as exc:
-            try:  # the lagged cells tangent can lead where Newton stalls: plain Newton from q0
-                q, info = reduced_newton(op, q0, atol=self.meta["atol"], label=label, refresh=0.0, r0=r0)
-            except ConvergenceError:
-                q, info, steps = self._continuation(op, sb, i0, kappa, width, speed, label, exc)
+        steps, q, first_failure = 1, None, None
+        # split Newton; where it fails, Newton with the lagged cells tangent, then plain Newton (the
+        # lagged tangent can lead where Newton stalls), then the continuation (docs/rom.md, section 5)
+        for solver in (split_newton, reduced_newton, functools.partial(reduced_newton, refresh=0.0)):
+            try:
+                q, info = solver(op, q0, atol=self.meta["atol"], label=label, r0=r0)
+                break
+            except ConvergenceError as exc:
+                first_failure = first_failure or exc
+        if q is None:
+            q, info, steps = self._continuation(op, sb, i0, kappa, width, speed, label, first_failure)
         t1 = time.perf_counter()
         x_loc = op.state(q)
         qoi = reduced_qoi(self, sb, q, x_loc)

@@ -51,6 +51,7 @@ class ReducedOperator:
         self.bases = bases
         self.active, self.Ve = bases  # active element positions; element bases V_e per term
         self._Ve_single = {}  # float32 copies of the element bases, made on first use
+        self._surface_rows = None  # (local rows of the surface terms' DOFs, V at them): evaluate_surface
         self._last = (None, None)  # (q, V q) of the last evaluation: the line search's accepted
         # trial point is the next iterate, where the solver evaluates the surface tangents
         self.timing = {"kernels": 0.0, "projection": 0.0}
@@ -92,6 +93,31 @@ class ReducedOperator:
         self.timing["kernels"] += t1 - t0
         self.timing["projection"] += t2 - t1
         return parts
+
+    def evaluate_surface(self, q: np.ndarray, want_matrix: bool = True):
+        """(Σ r^, Σ K^ or None) of the terms that are not lagged (the film and the contact) at q,
+        with V q formed on their DOFs only (~600 of the ~14 000 local rows: the split Newton's
+        inner iterations, ``rom.solve.split_newton``, cost the surface kernels and no more)."""
+        t0 = time.perf_counter()
+        names = [n for n in self.weights if n not in self.lagged_terms and self.active[n].size]
+        if self._surface_rows is None:
+            rows = np.unique(np.concatenate([self.sampled.local_dofs(n)[self.active[n]].ravel() for n in names]))
+            self._surface_rows = (rows, np.ascontiguousarray(self.V[rows]))
+        rows, V_rows = self._surface_rows
+        x = np.zeros(self.V.shape[0])
+        x[rows] = V_rows @ q
+        local = {n: self._local(n, x, want_matrix) for n in names}
+        t1 = time.perf_counter()
+        r = np.zeros(self.r)
+        K = np.zeros((self.r, self.r)) if want_matrix else None
+        for n, (Re, Ke) in local.items():
+            rn, Kn = self._project(n, Re, Ke if want_matrix else None)
+            r += rn
+            if want_matrix:
+                K += Kn
+        self.timing["kernels"] += t1 - t0
+        self.timing["projection"] += time.perf_counter() - t1
+        return r, K
 
     def _single_bases(self, name):
         if name not in self._Ve_single:

@@ -18,6 +18,21 @@ previous value or when a line search along the lagged tangent found no decrease 
 ``refresh`` = 0.9 (1 full + 10 surface tangents), the same roots to 3e-9.  Being lagged, the
 cells' tangent is also projected in single precision (``evaluate_terms(..., lagged_single=True)``
 when ``refresh`` > 0; plain Newton stays in double).
+
+Split Newton (``split_newton``, the reduced model's first solver).  Most of the iterations above
+are spent on the exponential contact penalty, where Newton's full step overshoots and the
+line search halves it 2-5 times (each trial a cells residual, ~8 ms).  The cells' residual is
+nearly linear over one step (the linearised cells residual predicted the halving's accepted
+step at every iterate of the 31 converging coarse test points).  So each outer step solves
+
+    F(d) = r^_cells(q) + K^_cells d + r^_surf(q + d) = 0
+
+(K^_cells lagged as above, the surface terms exact) by an inner Newton with a halving line
+search on ||F||, whose evaluations cost the surface kernels only
+(``ReducedOperator.evaluate_surface``), to ||F|| <= ``eta`` ||r^(q)||; then q + d is checked
+against the exact residual (halving line search on ||r^||, as above).  The outer iteration is a
+chord iteration on the mildly nonlinear cells part: 4-6 outer steps (~11 inner) against
+~10 Newton steps, one cells tangent, the same roots to ~1e-9 (``bench/rom_newton.py``).
 """
 
 from __future__ import annotations
@@ -98,3 +113,97 @@ def reduced_newton(operator, q0: np.ndarray, atol: float = 1e-9, xtol: float = 1
         hist.append(nn)
     return q, {"iterations": it, "tangents": tangents, "surface_tangents": surface, "history": hist,
                "solve_seconds": t_solve, "lagged_tangent": K_lag}
+
+
+def split_newton(operator, q0: np.ndarray, atol: float = 1e-9, xtol: float = 1e-10, max_iter: int = 60,
+                 max_halvings: int = 12, label: str = "", refresh: float = 0.9, r0=None, lagged_single: bool = True,
+                 eta: float = 0.01, max_inner: int = 30):
+    """Solve r^(q) = 0 from q0 by split Newton (module docstring): outer steps on the exact residual,
+    each the root of the residual with the lagged terms linearised, found by an inner Newton on the
+    surface terms.  ``r0`` is ignored (the terms' residuals at q0 are needed separately).  Returns
+    (q, info) as ``reduced_newton`` (``iterations``: outer steps; ``surface_tangents``: inner
+    tangents; also ``inner_iterations``); raises ``ConvergenceError`` naming ``label`` and the
+    residual history."""
+    lagged = tuple(operator.lagged_terms)
+    names = list(operator.weights)
+    q = np.array(q0, float)
+
+    def exact(qq):
+        parts = operator.evaluate_terms(qq, names, want_matrix=False)
+        r_lag = sum((parts[n][0] for n in lagged if n in parts), np.zeros(q.size))
+        return r_lag, r_lag + sum((parts[n][0] for n in names if n not in lagged and n in parts), np.zeros(q.size))
+
+    r_lag, r = exact(q)
+    hist = [float(np.linalg.norm(r))]
+    K_lag = None
+    t_solve = 0.0
+    it = tangents = surface = inner = 0
+    while True:
+        if not np.isfinite(hist[-1]):
+            raise ConvergenceError(f"{label}: the reduced residual is not finite", hist)
+        if hist[-1] <= atol:
+            break
+        if it >= max_iter:
+            raise ConvergenceError(f"{label}: split Newton did not converge in {max_iter} outer iterations "
+                                   f"(residual {hist[-1]:.3e})", hist)
+        current = K_lag is None or (len(hist) > 1 and hist[-1] > refresh * hist[-2])
+        if current:
+            parts = operator.evaluate_terms(q, lagged, lagged_single=lagged_single)
+            K_lag = sum((parts[n][1] for n in lagged if n in parts), np.zeros((q.size, q.size)))
+            tangents += 1
+        # inner Newton on F(d) = r_lag + K_lag d + r_surf(q + d), F(0) = r
+        d, F, nF = np.zeros(q.size), r, hist[-1]
+        target = max(eta * hist[-1], 0.1 * atol)
+        for k in range(max_inner):
+            K_surf = operator.evaluate_surface(q + d)[1]
+            surface += 1
+            t0 = time.perf_counter()
+            try:
+                dd = -np.linalg.solve(K_lag + K_surf, F)
+            except np.linalg.LinAlgError:
+                dd = -np.linalg.lstsq(K_lag + K_surf, F, rcond=None)[0]
+            t_solve += time.perf_counter() - t0
+            if k == 0:
+                newton_step = dd  # the step reduced_newton would take from q
+            step = 1.0
+            for _ in range(max_halvings + 1):
+                dn = d + step * dd
+                Fn = r_lag + K_lag @ dn + operator.evaluate_surface(q + dn, want_matrix=False)[0]
+                nFn = float(np.linalg.norm(Fn))
+                if np.isfinite(nFn) and nFn < nF:
+                    break
+                step *= 0.5
+            else:
+                break  # the inner problem makes no progress: keep the d reached
+            d, F, nF = dn, Fn, nFn
+            inner += 1
+            if nF <= target:
+                break
+        if not d.any():
+            d = newton_step
+        it += 1
+        if current and np.linalg.norm(d) <= xtol * (1.0 + np.linalg.norm(q)):
+            q = q + d
+            r_lag, r = exact(q)
+            hist.append(float(np.linalg.norm(r)))
+            break
+        step = 1.0
+        for _ in range(max_halvings + 1):
+            qn = q + step * d
+            rn_lag, rn = exact(qn)
+            nn = float(np.linalg.norm(rn))
+            if np.isfinite(nn) and nn < hist[-1]:
+                break
+            step *= 0.5
+        else:
+            if not current:  # the lagged tangent led nowhere: refresh it at the same iterate
+                K_lag = None
+                continue
+            if hist[-1] <= 1e3 * atol:  # a round-off floor just above the tolerance
+                break
+            raise ConvergenceError(f"{label}: the line search found no decrease of the reduced residual "
+                                   f"({hist[-1]:.3e}) after {max_halvings} halvings", hist)
+        q, r_lag, r = qn, rn_lag, rn
+        hist.append(nn)
+    return q, {"iterations": it, "tangents": tangents, "surface_tangents": surface, "inner_iterations": inner,
+               "history": hist, "solve_seconds": t_solve, "lagged_tangent": K_lag}
