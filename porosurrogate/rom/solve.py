@@ -44,6 +44,50 @@ import numpy as np
 from ..fom.newton import ConvergenceError
 
 
+def _converged(hist: list, it: int, atol: float, max_iter: int, label: str, solver: str) -> bool:
+    """True once ||r^|| <= atol; raises ``ConvergenceError`` when it is not finite or after
+    ``max_iter`` iterations."""
+    if not np.isfinite(hist[-1]):
+        raise ConvergenceError(f"{label}: the reduced residual is not finite", hist)
+    if hist[-1] <= atol:
+        return True
+    if it >= max_iter:
+        raise ConvergenceError(f"{label}: {solver} did not converge in {max_iter} iterations "
+                               f"(residual {hist[-1]:.3e})", hist)
+    return False
+
+
+def _halving_search(residual, x: np.ndarray, dx: np.ndarray, norm0: float, max_halvings: int):
+    """The first of x + dx, x + dx/2, ... (at most ``max_halvings`` halvings) whose residual norm
+    is finite and below ``norm0``: (point, ``residual(point)``, its norm), or None.  ``residual``
+    returns a tuple whose last item is the residual vector."""
+    step = 1.0
+    for _ in range(max_halvings + 1):
+        xn = x + step * dx
+        out = residual(xn)
+        norm = float(np.linalg.norm(out[-1]))
+        if np.isfinite(norm) and norm < norm0:
+            return xn, out, norm
+        step *= 0.5
+    return None
+
+
+def _check_floor(hist: list, atol: float, max_halvings: int, label: str) -> None:
+    """After a line search that found no decrease along a fresh tangent: return if ||r^|| is at a
+    round-off floor just above ``atol`` (the solve stops there), else raise ``ConvergenceError``."""
+    if hist[-1] > 1e3 * atol:
+        raise ConvergenceError(f"{label}: the line search found no decrease of the reduced residual "
+                               f"({hist[-1]:.3e}) after {max_halvings} halvings", hist)
+
+
+def _newton_step(K: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """−K⁻¹ r (least squares where K is singular)."""
+    try:
+        return -np.linalg.solve(K, r)
+    except np.linalg.LinAlgError:
+        return -np.linalg.lstsq(K, r, rcond=None)[0]
+
+
 def reduced_newton(operator, q0: np.ndarray, atol: float = 1e-9, xtol: float = 1e-10, max_iter: int = 60,
                    max_halvings: int = 12, label: str = "", refresh: float = 0.9, r0=None, lagged_single: bool = True):
     """Solve r^(q) = 0 from q0 (``r0``: r^(q0), if already known).  ``operator``:
@@ -63,14 +107,7 @@ def reduced_newton(operator, q0: np.ndarray, atol: float = 1e-9, xtol: float = 1
     K_lag = None  # sum of the lagged terms' tangents, at an earlier (or this) iterate
     t_solve = 0.0
     it = tangents = surface = 0
-    while True:
-        if not np.isfinite(hist[-1]):
-            raise ConvergenceError(f"{label}: the reduced residual is not finite", hist)
-        if hist[-1] <= atol:
-            break
-        if it >= max_iter:
-            raise ConvergenceError(f"{label}: reduced Newton did not converge in {max_iter} iterations "
-                                   f"(residual {hist[-1]:.3e})", hist)
+    while not _converged(hist, it, atol, max_iter, label, "reduced Newton"):
         current = K_lag is None or (len(hist) > 1 and hist[-1] > refresh * hist[-2])
         parts = operator.evaluate_terms(q, names if current else fresh, lagged_single=lagged_single and refresh > 0)
         if current:
@@ -80,10 +117,7 @@ def reduced_newton(operator, q0: np.ndarray, atol: float = 1e-9, xtol: float = 1
             surface += 1
         K = K_lag + sum((parts[n][1] for n in fresh if n in parts), np.zeros((q.size, q.size)))
         t0 = time.perf_counter()
-        try:
-            dq = -np.linalg.solve(K, r)
-        except np.linalg.LinAlgError:
-            dq = -np.linalg.lstsq(K, r, rcond=None)[0]
+        dq = _newton_step(K, r)
         t_solve += time.perf_counter() - t0
         it += 1
         if current and np.linalg.norm(dq) <= xtol * (1.0 + np.linalg.norm(q)):
@@ -91,26 +125,15 @@ def reduced_newton(operator, q0: np.ndarray, atol: float = 1e-9, xtol: float = 1
             r, _ = operator.evaluate(q, want_matrix=False)
             hist.append(float(np.linalg.norm(r)))
             break
-        step = 1.0
-        accepted = False
-        for _ in range(max_halvings + 1):
-            qn = q + step * dq
-            rn, _ = operator.evaluate(qn, want_matrix=False)
-            nn = float(np.linalg.norm(rn))
-            if np.isfinite(nn) and nn < hist[-1]:
-                accepted = True
-                break
-            step *= 0.5
-        if not accepted:
+        found = _halving_search(lambda qq: operator.evaluate(qq, want_matrix=False)[:1], q, dq, hist[-1], max_halvings)
+        if found is None:
             if not current:  # the lagged tangent led nowhere: all tangents fresh at the same iterate
                 K_lag = None
                 continue
-            if hist[-1] <= 1e3 * atol:  # a round-off floor just above the tolerance
-                break
-            raise ConvergenceError(f"{label}: the line search found no decrease of the reduced residual "
-                                   f"({hist[-1]:.3e}) after {max_halvings} halvings", hist)
-        q, r = qn, rn
-        hist.append(nn)
+            _check_floor(hist, atol, max_halvings, label)
+            break
+        q, (r,), norm = found
+        hist.append(norm)
     return q, {"iterations": it, "tangents": tangents, "surface_tangents": surface, "history": hist,
                "solve_seconds": t_solve, "lagged_tangent": K_lag}
 
@@ -138,14 +161,7 @@ def split_newton(operator, q0: np.ndarray, atol: float = 1e-9, xtol: float = 1e-
     K_lag = None
     t_solve = 0.0
     it = tangents = surface = inner = 0
-    while True:
-        if not np.isfinite(hist[-1]):
-            raise ConvergenceError(f"{label}: the reduced residual is not finite", hist)
-        if hist[-1] <= atol:
-            break
-        if it >= max_iter:
-            raise ConvergenceError(f"{label}: split Newton did not converge in {max_iter} outer iterations "
-                                   f"(residual {hist[-1]:.3e})", hist)
+    while not _converged(hist, it, atol, max_iter, label, "split Newton"):
         current = K_lag is None or (len(hist) > 1 and hist[-1] > refresh * hist[-2])
         if current:
             parts = operator.evaluate_terms(q, lagged, lagged_single=lagged_single)
@@ -154,56 +170,41 @@ def split_newton(operator, q0: np.ndarray, atol: float = 1e-9, xtol: float = 1e-
         # inner Newton on F(d) = r_lag + K_lag d + r_surf(q + d), F(0) = r
         d, F, nF = np.zeros(q.size), r, hist[-1]
         target = max(eta * hist[-1], 0.1 * atol)
+
+        def linearised(dn):
+            return (r_lag + K_lag @ dn + operator.evaluate_surface(q + dn, want_matrix=False)[0],)
+
         for k in range(max_inner):
             K_surf = operator.evaluate_surface(q + d)[1]
             surface += 1
             t0 = time.perf_counter()
-            try:
-                dd = -np.linalg.solve(K_lag + K_surf, F)
-            except np.linalg.LinAlgError:
-                dd = -np.linalg.lstsq(K_lag + K_surf, F, rcond=None)[0]
+            dd = _newton_step(K_lag + K_surf, F)
             t_solve += time.perf_counter() - t0
             if k == 0:
-                newton_step = dd  # the step reduced_newton would take from q
-            step = 1.0
-            for _ in range(max_halvings + 1):
-                dn = d + step * dd
-                Fn = r_lag + K_lag @ dn + operator.evaluate_surface(q + dn, want_matrix=False)[0]
-                nFn = float(np.linalg.norm(Fn))
-                if np.isfinite(nFn) and nFn < nF:
-                    break
-                step *= 0.5
-            else:
+                first_step = dd  # the step reduced_newton would take from q
+            found = _halving_search(linearised, d, dd, nF, max_halvings)
+            if found is None:
                 break  # the inner problem makes no progress: keep the d reached
-            d, F, nF = dn, Fn, nFn
+            d, (F,), nF = found
             inner += 1
             if nF <= target:
                 break
         if not d.any():
-            d = newton_step
+            d = first_step
         it += 1
         if current and np.linalg.norm(d) <= xtol * (1.0 + np.linalg.norm(q)):
             q = q + d
             r_lag, r = exact(q)
             hist.append(float(np.linalg.norm(r)))
             break
-        step = 1.0
-        for _ in range(max_halvings + 1):
-            qn = q + step * d
-            rn_lag, rn = exact(qn)
-            nn = float(np.linalg.norm(rn))
-            if np.isfinite(nn) and nn < hist[-1]:
-                break
-            step *= 0.5
-        else:
+        found = _halving_search(exact, q, d, hist[-1], max_halvings)
+        if found is None:
             if not current:  # the lagged tangent led nowhere: refresh it at the same iterate
                 K_lag = None
                 continue
-            if hist[-1] <= 1e3 * atol:  # a round-off floor just above the tolerance
-                break
-            raise ConvergenceError(f"{label}: the line search found no decrease of the reduced residual "
-                                   f"({hist[-1]:.3e}) after {max_halvings} halvings", hist)
-        q, r_lag, r = qn, rn_lag, rn
-        hist.append(nn)
+            _check_floor(hist, atol, max_halvings, label)
+            break
+        q, (r_lag, r), norm = found
+        hist.append(norm)
     return q, {"iterations": it, "tangents": tangents, "surface_tangents": surface, "inner_iterations": inner,
                "history": hist, "solve_seconds": t_solve, "lagged_tangent": K_lag}
