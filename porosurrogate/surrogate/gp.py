@@ -354,20 +354,28 @@ class Surrogate:
         """Per point: "" inside the trusted region, else why not: outside the training box (the
         dataset's design bounds), or nearest (in the unit cube of log₁₀κ, w, log₁₀Ω) to a failed
         training sample rather than to a converged one."""
+        outside, near_failed = self._extrapolation_masks(kappa, width, speed)
+        why = [[] for _ in range(near_failed.size)]
+        for name, mask in zip(PARAMETERS, outside):
+            lo, hi = self.bounds_[name]
+            for i in np.flatnonzero(mask):
+                why[i].append(f"outside the training box in {name} [{lo:.4g}, {hi:.4g}] {PARAMETER_UNITS[name]}")
+        for i in np.flatnonzero(near_failed):
+            why[i].append("nearest to a failed training sample")
+        return ["; ".join(r) for r in why]
+
+    def _extrapolation_masks(self, kappa, width, speed) -> tuple[np.ndarray, np.ndarray]:
+        """((3, m) outside the training box per parameter, (m,) nearest to a failed training sample)."""
         self._check_fitted()
         k, w, s = _check_points(kappa, width, speed)
-        why = [[] for _ in range(k.size)]
-        for name, a in zip(PARAMETERS, (k, w, s)):
-            lo, hi = self.bounds_[name]
-            for i in np.flatnonzero((a < lo * (1 - 1e-9)) | (a > hi * (1 + 1e-9))):
-                why[i].append(f"outside the training box in {name} [{lo:.4g}, {hi:.4g}] {PARAMETER_UNITS[name]}")
+        outside = np.array([(a < self.bounds_[name][0] * (1 - 1e-9)) | (a > self.bounds_[name][1] * (1 + 1e-9))
+                            for name, a in zip(PARAMETERS, (k, w, s))])
         ok, bad = self._cached("design features", self._design_features)
+        near_failed = np.zeros(k.size, bool)
         if bad.size:
             q = tf.features(k, w, s, self.bounds_, "log")
-            d_ok, d_bad = squared_distances(q, ok).min(1), squared_distances(q, bad).min(1)
-            for i in np.flatnonzero(d_bad < d_ok):
-                why[i].append("nearest to a failed training sample")
-        return ["; ".join(r) for r in why]
+            near_failed = squared_distances(q, bad).min(1) < squared_distances(q, ok).min(1)
+        return outside, near_failed
 
     def _design_points(self) -> tuple[dict, dict]:
         """Inputs of the converged and of the failed training samples."""
@@ -380,7 +388,8 @@ class Surrogate:
 
     def extrapolation(self, kappa, width, speed) -> np.ndarray:
         """Boolean per point: True where ``extrapolation_reasons`` gives a reason."""
-        return np.array([bool(r) for r in self.extrapolation_reasons(kappa, width, speed)])
+        outside, near_failed = self._extrapolation_masks(kappa, width, speed)
+        return outside.any(axis=0) | near_failed
 
     # ------------------------------------------------------------------ files
     def save(self, path: str) -> None:
