@@ -13,8 +13,9 @@ The same definitions as ``fom.qoi.compute_qoi`` (names, SI units, full width):
   film / contact-band facets, which carry every facet of the film zone with weight 1
   (the contact pressure off the band is checked negligible on the training states);
 * peak / minimum pore pressure: p = V_p q_p at all vertices (a small dense product);
-* peak von Mises stress: over the sampled cells, which include the cells where the
-  training states had their largest von Mises stress.
+* peak von Mises stress: over the QoI cells (the cells where the training states had their
+  largest von Mises stress, ``cell_vm``; all sampled cells if there are none), by the full
+  model's ``cell_fields`` on those cells alone.
 """
 
 from __future__ import annotations
@@ -26,6 +27,18 @@ import numpy as np
 from ..fom.qoi import _effective_piola, _facet_bases, cell_fields
 
 SURFACES = ("backing", "inflow", "outflow")
+
+
+def peak_von_mises(sampled, x_loc: np.ndarray, cells: np.ndarray) -> float:
+    """The largest von Mises stress [Pa] at the quadrature points of the sampled ``cells`` (local
+    positions; all sampled cells if empty): ``fom.qoi.cell_fields`` on a view of those cells."""
+    s = sampled.space
+    if not cells.size:
+        return float(cell_fields(sampled, x_loc)[1].max())
+    space = SimpleNamespace(split=s.split, dN2=s.dN2[cells],
+                            basis_u=SimpleNamespace(element_dofs=s.basis_u.element_dofs[:, cells]))
+    view = SimpleNamespace(space=space, scales=sampled.scales, material=sampled.material)
+    return float(cell_fields(view, x_loc)[1].max())
 
 
 def surface_tensors(model, Vu: np.ndarray, Vp: np.ndarray) -> dict:
@@ -90,8 +103,7 @@ def reduced_qoi(rom, sampled, q: np.ndarray, x_loc: np.ndarray) -> dict:
     imax, imin = int(np.argmax(p)), int(np.argmin(p))
     theta, rad, zeta = a["vertex_theta"], a["vertex_r"], a["vertex_zeta"]
     width = sampled.geometry.width
-    _, vm = cell_fields(sampled, x_loc)
-    vm_max = float(vm[rom.vm_cells_local].max()) if rom.vm_cells_local.size else float(vm.max())
+    vm_max = peak_von_mises(sampled, x_loc, rom.vm_cells_local)
 
     def frac(u, v):
         return u / (u + v) if (u + v) != 0 else 0.0
