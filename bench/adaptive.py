@@ -5,7 +5,8 @@
                              [--run-dir /tmp/adaptive.run]
 
 - base: a surrogate (shipped settings) on the first 32 samples of the training set (the
-  first 32 points of its scrambled Sobol' sequence);
+  first 32 points of its scrambled Sobol' sequence; ``--offset K``: samples K to K + 31, another
+  block of the sequence, for replicates of the comparison);
 - sobol: + the next 32 Sobol' points (training samples 32–63, solved by the same FOM
   revision as this code: the script checks the dataset's ``fom_source_sha256``);
 - adaptive: + 32 points chosen by ``porosurrogate generate --adaptive`` (``snapshots.adaptive``)
@@ -46,6 +47,7 @@ def main(argv=None) -> int:
     ap.add_argument("--train", default=os.path.join(ROOT, "datasets", "bearing_train.nc"))
     ap.add_argument("--test", default=os.path.join(ROOT, "datasets", "bearing_test.nc"))
     ap.add_argument("--base", type=int, default=32, help="training samples of the base arm (default 32)")
+    ap.add_argument("--offset", type=int, default=0, help="first training sample of the base arm (default 0)")
     ap.add_argument("--n", type=int, default=32, help="points each arm adds (default 32)")
     ap.add_argument("--batch", type=int, default=8)
     ap.add_argument("--qoi", default="fluid_load_fraction_bs")
@@ -60,8 +62,11 @@ def main(argv=None) -> int:
     if str(train.attrs["fom_source_sha256"]) != store.fom_source_fingerprint():
         raise SystemExit("the training set was computed by another FOM revision than this code: the Sobol' "
                          "arm would not be the same FOM as the adaptive arm")
-    base = train.isel(sample=slice(0, args.base))
-    sobol = train.isel(sample=slice(0, args.base + args.n))
+    base = train.isel(sample=slice(args.offset, args.offset + args.base))
+    sobol = train.isel(sample=slice(args.offset, args.offset + args.base + args.n))
+    if sobol.sizes["sample"] < args.base + args.n:
+        raise SystemExit(f"the training set has {train.sizes['sample']} samples: --offset {args.offset} leaves too few "
+                         f"for a base of {args.base} and {args.n} more")
     t0 = time.perf_counter()
     base_model = Surrogate().fit(base)
     fit_time = time.perf_counter() - t0
@@ -77,7 +82,7 @@ def main(argv=None) -> int:
             "adaptive": int((base["status"] == 0).sum() + (more["status"] == 0).sum())}
     results = {name: validate(m, test)[0] for name, m in arms.items()}
 
-    print(f"# bench/adaptive.py: base = first {args.base} training samples, each arm adds {args.n}; "
+    print(f"# bench/adaptive.py: base = training samples {args.offset}-{args.offset + args.base - 1}, each arm adds {args.n}; "
           f"test set {os.path.basename(args.test)} ({results['base']['n_test']} converged)")
     print(f"# adaptive: {args.qoi}, criterion {args.criterion}, batches of {args.batch}, {args.workers} workers, {adaptive_time:.0f} s "
           f"(solves + refits); base fit {fit_time:.1f} s")
