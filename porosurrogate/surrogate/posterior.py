@@ -41,6 +41,23 @@ JITTER = 1e-10  # ε: scikit-learn's ``alpha``, added to the diagonal of the sta
 VARIANCE_BLOCK_WIDTH = 32  # columns per block of L⁻ᵀ in the variance product, which skips its zero triangle
 
 
+def lower_triangular_inverse(L: np.ndarray, block: int = 64) -> np.ndarray:
+    """L⁻¹ of a lower triangular L by recursive halving, [[A, 0], [B, C]]⁻¹ = [[A⁻¹, 0],
+    [−C⁻¹ B A⁻¹, C⁻¹]], in matrix products (~2n³/3 flops against ~8n³/3 for a general solve with
+    the identity; numpy has no triangular solver, and scipy is not imported to answer a query).
+    Measured on the shipped coarse model's 761 × 761 factors: 6× faster than
+    ``np.linalg.solve(L, I)``, with |L X − I| 8e-15 against 1e-13."""
+    n = len(L)
+    if n <= block:
+        return np.tril(np.linalg.solve(L, np.eye(n)))
+    h = n // 2
+    A_inv, C_inv = lower_triangular_inverse(L[:h, :h], block), lower_triangular_inverse(L[h:, h:], block)
+    out = np.zeros_like(L)
+    out[:h, :h], out[h:, h:] = A_inv, C_inv
+    out[h:, :h] = -C_inv @ (L[h:, :h] @ A_inv)
+    return out
+
+
 def squared_distances(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """(n, m) squared Euclidean distances between the rows of a (n, d) and b (m, d)."""
     return (a * a).sum(1)[:, None] + (b * b).sum(1)[None, :] - 2.0 * a @ b.T
@@ -81,13 +98,15 @@ class Posterior:
                    L=np.asarray(gpr.L_, float))
 
     def __post_init__(self):
-        # L⁻¹ is lower triangular: tril drops the round-off that the general solver leaves above it
-        self._Linv = np.tril(np.linalg.solve(self.L, np.eye(len(self.L))))
+        self._Linv = lower_triangular_inverse(self.L)
 
     def loo_variance_scale(self) -> float:
         """λ = mean over the training samples of αᵢ² / [K⁻¹]ᵢᵢ: the mean square of the standardised
-        leave-one-out residuals (1 for a posterior whose amplitude is the LOO estimate)."""
-        return float(np.mean(self.alpha ** 2 / (self._Linv ** 2).sum(axis=0)))
+        leave-one-out residuals (1 for a posterior whose amplitude is the LOO estimate).  [K⁻¹]ᵢᵢ
+        from the general solve L⁻¹ = solve(L, I), by which the shipped model files were fitted: λ
+        is stored to the last digit, and ``lower_triangular_inverse`` would move it by ~1e-13."""
+        Linv = np.linalg.solve(self.L, np.eye(len(self.L)))
+        return float(np.mean(self.alpha ** 2 / (np.tril(Linv) ** 2).sum(axis=0)))
 
     @classmethod
     def factored(cls, X, constant, length_scale, noise, z_mean, z_std, alpha) -> "Posterior":
