@@ -101,6 +101,21 @@ def test_mobility_feature_is_log_kappa_over_speed():
 
 
 # ----------------------------------------------------------------------------- posterior
+def test_lower_triangular_inverse_by_halving():
+    """The recursive inverse of a lower triangular matrix (odd sizes, several levels) is lower
+    triangular and inverts it to round-off, as the general solve does."""
+    from porosurrogate.surrogate.posterior import lower_triangular_inverse
+
+    rng = np.random.default_rng(3)
+    for n, block in ((1, 64), (37, 64), (201, 16)):
+        A = rng.standard_normal((n, n))
+        L = np.linalg.cholesky(A @ A.T + n * np.eye(n))
+        X = lower_triangular_inverse(L, block)
+        assert np.array_equal(X, np.tril(X))
+        assert np.abs(L @ X - np.eye(n)).max() < 1e-13
+        np.testing.assert_allclose(X, np.linalg.inv(L), rtol=0, atol=1e-13 * np.abs(X).max())
+
+
 def test_numpy_posterior_equals_scikit_learn():
     from sklearn.gaussian_process import GaussianProcessRegressor
     from sklearn.gaussian_process.kernels import ConstantKernel, Matern, WhiteKernel
