@@ -51,7 +51,7 @@ class ReducedOperator:
         self.bases = bases
         self.active, self.Ve = bases  # active element positions; element bases V_e per term
         self._Ve_single = {}  # float32 copies of the element bases, made on first use
-        self._surface_rows = None  # (local rows of the surface terms' DOFs, V at them): evaluate_surface
+        self._surface = None  # (surface terms, local rows of their DOFs, V at them): evaluate_surface
         self._last = (None, None)  # (q, V q) of the last evaluation: the line search's accepted
         # trial point is the next iterate, where the solver evaluates the surface tangents
         self.timing = {"kernels": 0.0, "projection": 0.0}
@@ -69,10 +69,7 @@ class ReducedOperator:
 
     def evaluate(self, q: np.ndarray, want_matrix: bool = True):
         """(r^, K^ or None) at the reduced coordinates q."""
-        parts = self.evaluate_terms(q, list(self.weights), want_matrix).values()
-        r = sum((p[0] for p in parts), np.zeros(self.r))
-        K = sum((p[1] for p in parts), np.zeros((self.r, self.r))) if want_matrix else None
-        return r, K
+        return self._summed(self.evaluate_terms(q, list(self.weights), want_matrix), want_matrix)
 
     def evaluate_terms(self, q: np.ndarray, names, want_matrix: bool = True, lagged_single: bool = False) -> dict:
         """{term: (r^_term, K^_term or None)} of the named terms at q (the reduced solver
@@ -84,39 +81,38 @@ class ReducedOperator:
         if q_last is None or not np.array_equal(q_last, q):
             x = self.V @ q
             self._last = (np.array(q, float), x)
-        local = {name: self._local(name, x, want_matrix) for name in names if self.active[name].size}
-        t1 = time.perf_counter()
-        parts = {name: self._project(name, Re, Ke if want_matrix else None,
-                                     single=lagged_single and name in self.lagged_terms)
-                 for name, (Re, Ke) in local.items()}
-        t2 = time.perf_counter()
-        self.timing["kernels"] += t1 - t0
-        self.timing["projection"] += t2 - t1
-        return parts
+        return self._terms_at(x, names, want_matrix, lagged_single, t0)
 
     def evaluate_surface(self, q: np.ndarray, want_matrix: bool = True):
         """(Σ r^, Σ K^ or None) of the terms that are not lagged (the film and the contact) at q,
         with V q formed on their DOFs only (~600 of the ~14 000 local rows: the split Newton's
         inner iterations, ``rom.solve.split_newton``, cost the surface kernels and no more)."""
         t0 = time.perf_counter()
-        names = [n for n in self.weights if n not in self.lagged_terms and self.active[n].size]
-        if self._surface_rows is None:
+        if self._surface is None:
+            names = [n for n in self.weights if n not in self.lagged_terms and self.active[n].size]
             rows = np.unique(np.concatenate([self.sampled.local_dofs(n)[self.active[n]].ravel() for n in names]))
-            self._surface_rows = (rows, np.ascontiguousarray(self.V[rows]))
-        rows, V_rows = self._surface_rows
+            self._surface = (names, rows, np.ascontiguousarray(self.V[rows]))
+        names, rows, V_rows = self._surface
         x = np.zeros(self.V.shape[0])
         x[rows] = V_rows @ q
-        local = {n: self._local(n, x, want_matrix) for n in names}
+        return self._summed(self._terms_at(x, names, want_matrix, False, t0), want_matrix)
+
+    def _terms_at(self, x: np.ndarray, names, want_matrix: bool, lagged_single: bool, t0: float) -> dict:
+        """``evaluate_terms`` at the local state x; the time since t0 is added to ``timing``
+        (kernels, with the forming of x) and the projections' to its projection."""
+        local = {name: self._local(name, x, want_matrix) for name in names if self.active[name].size}
         t1 = time.perf_counter()
-        r = np.zeros(self.r)
-        K = np.zeros((self.r, self.r)) if want_matrix else None
-        for n, (Re, Ke) in local.items():
-            rn, Kn = self._project(n, Re, Ke if want_matrix else None)
-            r += rn
-            if want_matrix:
-                K += Kn
+        parts = {name: self._project(name, Re, Ke if want_matrix else None,
+                                     single=lagged_single and name in self.lagged_terms)
+                 for name, (Re, Ke) in local.items()}
         self.timing["kernels"] += t1 - t0
         self.timing["projection"] += time.perf_counter() - t1
+        return parts
+
+    def _summed(self, parts: dict, want_matrix: bool):
+        """(Σ r^, Σ K^ or None) of the terms' parts."""
+        r = sum((p[0] for p in parts.values()), np.zeros(self.r))
+        K = sum((p[1] for p in parts.values()), np.zeros((self.r, self.r))) if want_matrix else None
         return r, K
 
     def _single_bases(self, name):

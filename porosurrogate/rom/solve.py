@@ -143,10 +143,10 @@ def split_newton(operator, q0: np.ndarray, atol: float = 1e-9, xtol: float = 1e-
                  eta: float = 0.01, max_inner: int = 30):
     """Solve r^(q) = 0 from q0 by split Newton (module docstring): outer steps on the exact residual,
     each the root of the residual with the lagged terms linearised, found by an inner Newton on the
-    surface terms.  ``r0`` is ignored (the terms' residuals at q0 are needed separately).  Returns
-    (q, info) as ``reduced_newton`` (``iterations``: outer steps; ``surface_tangents``: inner
-    tangents; also ``inner_iterations``); raises ``ConvergenceError`` naming ``label`` and the
-    residual history."""
+    surface terms.  ``r0``: r^(q0), if already known (the lagged terms' part of it comes with
+    their first tangent, at q0).  Returns (q, info) as ``reduced_newton`` (``iterations``: outer
+    steps; ``surface_tangents``: inner tangents; also ``inner_iterations``); raises
+    ``ConvergenceError`` naming ``label`` and the residual history."""
     lagged = tuple(operator.lagged_terms)
     names = list(operator.weights)
     q = np.array(q0, float)
@@ -156,9 +156,9 @@ def split_newton(operator, q0: np.ndarray, atol: float = 1e-9, xtol: float = 1e-
         r_lag = sum((parts[n][0] for n in lagged if n in parts), np.zeros(q.size))
         return r_lag, r_lag + sum((parts[n][0] for n in names if n not in lagged and n in parts), np.zeros(q.size))
 
-    r_lag, r = exact(q)
+    r = operator.evaluate(q, want_matrix=False)[0] if r0 is None else np.asarray(r0, float)
     hist = [float(np.linalg.norm(r))]
-    K_lag = None
+    K_lag = r_lag = None  # r_lag: the lagged terms' residual at q
     t_solve = 0.0
     it = tangents = surface = inner = 0
     while not _converged(hist, it, atol, max_iter, label, "split Newton"):
@@ -166,6 +166,7 @@ def split_newton(operator, q0: np.ndarray, atol: float = 1e-9, xtol: float = 1e-
         if current:
             parts = operator.evaluate_terms(q, lagged, lagged_single=lagged_single)
             K_lag = sum((parts[n][1] for n in lagged if n in parts), np.zeros((q.size, q.size)))
+            r_lag = sum((parts[n][0] for n in lagged if n in parts), np.zeros(q.size))
             tangents += 1
         # inner Newton on F(d) = r_lag + K_lag d + r_surf(q + d), F(0) = r
         d, F, nF = np.zeros(q.size), r, hist[-1]
