@@ -1,7 +1,11 @@
 """Experiment: least-squares Petrov-Galerkin (LSPG) against Galerkin, without hyper-reduction,
 on the full model's assembled residual: Gauss-Newton min ||r_free(V q)||_2 from the same start.
 
-    python bench/rom_lspg.py --rom ROM.nc --test TEST.nc [--points 0,5,10]
+    python bench/rom_lspg.py --rom ROM.nc --test TEST.nc [--points 0,5,10] [--rows euclid|jacobi]
+
+``--rows jacobi``: minimise ||D r_free(V q)|| with D = |diag K(V q0)|^(-1/2) at the start (the
+displacement rows, nodal forces, and the pressure rows, fluxes, put on the scale of their own
+stiffness instead of the Euclidean sum of both).
 
 (Not in the package: it needs the full model per point; it measures whether the Galerkin
 error above the projection floor is a property of the Galerkin test space.)
@@ -20,19 +24,20 @@ from porosurrogate.snapshots.store import open_dataset
 NAMES = ("fluid_load_bs", "solid_load_bs", "fluid_load_ls", "solid_load_ls", "total_load", "peak_pressure")
 
 
-def lspg(fm, V, q0, iters=30, tol=1e-10):
+def lspg(fm, V, q0, iters=30, tol=1e-10, rows="euclid"):
     free = fm.problem.free
     Vf = V[free]
     q = q0.copy()
     r, K = fm.problem.evaluate(V @ q)
-    f = np.linalg.norm(r[free])
+    D = np.ones(free.size) if rows == "euclid" else 1.0 / np.sqrt(np.abs(K.diagonal()))
+    f = np.linalg.norm(D * r[free])
     for _ in range(iters):
-        JV = K @ Vf
-        dq = np.linalg.lstsq(JV, -r[free], rcond=None)[0]
+        JV = D[:, None] * (K @ Vf)
+        dq = np.linalg.lstsq(JV, -D * r[free], rcond=None)[0]
         step = 1.0
         for _ in range(12):
             rn, Kn = fm.problem.evaluate(V @ (q + step * dq))
-            fn = np.linalg.norm(rn[free])
+            fn = np.linalg.norm(D * rn[free])
             if fn < f:
                 break
             step *= 0.5
@@ -49,6 +54,7 @@ def main():
     ap.add_argument("--rom", required=True)
     ap.add_argument("--test", required=True)
     ap.add_argument("--points", default="0,5,10,15,20,25")
+    ap.add_argument("--rows", choices=("euclid", "jacobi"), default="euclid")
     a = ap.parse_args()
     rom = load_rom(a.rom)
     te = open_dataset(a.test)
@@ -67,7 +73,7 @@ def main():
         except Exception:
             qg = None
         q0 = rom.arrays["train_q"][rom.nearest(k, w, om)]
-        ql, fl = lspg(fm, rom.V, q0 if qg is None else qg)
+        ql, fl = lspg(fm, rom.V, q0 if qg is None else qg, rows=a.rows)
         out = [f"{i} k={k:.2e} w={w * 1e3:.2f} om={om:.2f} floor_p={floor_p:.4f}"]
         for lab, q in (("galerkin", qg), ("lspg", ql)):
             if q is None:
