@@ -234,8 +234,11 @@ def test_adaptive_cli_solves_one_point_from_the_nearest_training_state(tmp_path,
 
     monkeypatch.setattr(Surrogate, "fit", no_fit)
     out = tmp_path / "more.nc"
+    # the seeded coarse solve takes seconds to tens of seconds at this 2-core machine's normal
+    # speed; the timeout allows for a host several times slower (session 25: 300 s was exceeded
+    # once in a slow spell, a 1500^2 matmul taking 0.87 s against 0.11-0.16 s normally)
     rc = main(["generate", "--adaptive", "--model", SHIPPED, "--n", "1", "--batch", "1", "--mesh", "coarse",
-               "--no-fields", "--seed-from", TRAIN, "--sample-timeout", "300", "--out", str(out),
+               "--no-fields", "--seed-from", TRAIN, "--sample-timeout", "900", "--out", str(out),
                "--json", str(tmp_path / "a.json"), "--quiet"])
     assert rc == 0
     ds = open_dataset(str(out))
