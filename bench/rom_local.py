@@ -1,0 +1,120 @@
+"""Experiment: local POD bases.  For each test point, a reduced model without hyper-reduction
+trained on the K training samples nearest to it (all K snapshots in each block, K + K modes),
+against the global model (its own basis, with and without its ECSW sample) at the same point.
+
+    python bench/rom_local.py --rom ROM.nc --train TRAIN.nc --test TEST.nc --k 32,48 \
+        [--points 1,4,7] [--workers 2]
+
+Distance: the reduced model's scaled parameters (log10(kappa/speed), width, log10 speed in the
+unit cube of the training bounds), the metric its Newton start uses.  Per point and model: the
+p field's relative L2 error, its projection floor on that model's basis, and the relative
+errors of the six main QoIs; then the median and maximum over the points each model answers.
+
+(Not in the package: a local model is trained per query here, ~1-2 min on the coarse mesh; it
+measures whether a basis of the nearest snapshots lowers the Galerkin error, the question a
+clustered local-basis model, trained offline, would be built on.)
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+
+NAMES = ("fluid_load_bs", "solid_load_bs", "fluid_load_ls", "solid_load_ls", "total_load", "peak_pressure")
+
+
+def _errors(rom, sol, x, te, i):
+    V, nu = rom.V, rom.n_u
+    p = x[nu:]
+    floor = np.linalg.norm(V[nu:] @ (V.T @ x) - p) / np.linalg.norm(p)
+    if sol is None:
+        return floor, np.nan, {n: np.nan for n in NAMES}
+    ep = np.linalg.norm(V[nu:] @ sol.q - p) / np.linalg.norm(p)
+    return floor, ep, {n: abs(sol.qoi[n] / float(te[n].values[i]) - 1) for n in NAMES}
+
+
+def _solve(rom, k, w, s):
+    try:
+        return rom.solve(k, w, s)
+    except Exception:  # a failed reduced solve is a result here (counted, not raised)
+        return None
+
+
+def run_point(args):
+    rom_path, train_path, test_path, i, ks = args
+    from porosurrogate.rom import load_rom, train_rom
+    from porosurrogate.rom.model import scaled_parameters
+    from porosurrogate.rom.train import unreduced
+    from porosurrogate.snapshots.store import open_dataset
+
+    glob = load_rom(rom_path)
+    tr, te = open_dataset(train_path), open_dataset(test_path)
+    k, w, s = (float(te[c].values[i]) for c in ("kappa", "width", "speed"))
+    x = np.concatenate([np.asarray(te["u"].values[i], float).ravel() / glob.length,
+                        np.asarray(te["p"].values[i], float) / glob.stress])
+    out = {}
+    for label, rom in (("global", glob), ("global unreduced", unreduced(glob))):
+        out[label] = _errors(rom, _solve(rom, k, w, s), x, te, i)
+    ok = np.flatnonzero(np.asarray(tr["status"].values) == 0)
+    z = scaled_parameters(tr["kappa"].values[ok], tr["width"].values[ok], tr["speed"].values[ok], glob.bounds)
+    z0 = scaled_parameters([k], [w], [s], glob.bounds)[0]
+    order = ok[np.argsort(np.linalg.norm(z - z0, axis=1))]
+    for K in ks:
+        t0 = time.perf_counter()
+        rom = train_rom(tr, tol=None, size=(K, K), hyper=False, progress=False, indices=np.sort(order[:K]))
+        out[f"local K={K}"] = _errors(rom, _solve(rom, k, w, s), x, te, i)
+        out[f"local K={K}"] += (time.perf_counter() - t0,)
+    return i, k / s, out
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--rom", required=True, help="the global reduced model (train-rom)")
+    ap.add_argument("--train", required=True)
+    ap.add_argument("--test", required=True)
+    ap.add_argument("--k", default="32,48", help="local basis sizes (nearest samples)")
+    ap.add_argument("--points", default=None, help="test positions (default: every converged one)")
+    ap.add_argument("--workers", type=int, default=1)
+    a = ap.parse_args()
+    from porosurrogate.snapshots.store import open_dataset
+
+    ks = [int(v) for v in a.k.split(",")]
+    te = open_dataset(a.test)
+    pts = ([int(v) for v in a.points.split(",")] if a.points
+           else np.flatnonzero(np.asarray(te["status"].values) == 0).tolist())
+    jobs = [(a.rom, a.train, a.test, i, ks) for i in pts]
+    with ProcessPoolExecutor(a.workers) as pool:
+        results = sorted(pool.map(run_point, jobs))
+    labels = list(results[0][2])
+    print("p field relative L2 error [%] (projection floor on that model's basis); largest main-QoI error [%]")
+    print("%4s %9s " % ("pt", "k/Om") + " ".join("%30s" % lab for lab in labels))
+    table = {lab: [] for lab in labels}
+    for i, mob, out in results:
+        cells = []
+        for lab in labels:
+            floor, ep, qe = out[lab][:3]
+            qmax = max(qe.values())
+            table[lab].append((floor, ep, qmax, qe))
+            cells.append("%30s" % ("fail (floor %.2f)" % (100 * floor) if np.isnan(ep)
+                                   else "%6.2f (%5.2f) qoi %7.2f" % (100 * ep, 100 * floor, 100 * qmax)))
+        print("%4d %9.2e " % (i, mob) + " ".join(cells))
+    print()
+    print("%-18s %8s %14s %14s %14s  %s" % ("model", "answered", "p median/max", "floor med/max",
+                                           "QoI-max median", "per-QoI median / max [%]"))
+    for lab in labels:
+        rows = table[lab]
+        good = [r for r in rows if np.isfinite(r[1])]
+        fl = np.array([r[0] for r in rows])
+        ep = np.array([r[1] for r in good])
+        qm = np.array([r[2] for r in good])
+        per = " ".join("%s %.2f/%.1f" % (n, 100 * np.median([r[3][n] for r in good]), 100 * max(r[3][n] for r in good))
+                       for n in NAMES)
+        print("%-18s %5d/%-2d %6.2f/%6.2f %6.2f/%6.2f %14.2f  %s" % (lab, len(good), len(rows), 100 * np.median(ep),
+              100 * ep.max(), 100 * np.median(fl), 100 * fl.max(), 100 * np.median(qm), per))
+
+
+if __name__ == "__main__":
+    main()
