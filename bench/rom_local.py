@@ -3,7 +3,12 @@ trained on the K training samples nearest to it (all K snapshots in each block, 
 against the global model (its own basis, with and without its ECSW sample) at the same point.
 
     python bench/rom_local.py --rom ROM.nc --train TRAIN.nc --test TEST.nc --k 32,48 \
-        [--points 1,4,7] [--workers 2]
+        [--points 1,4,7] [--workers 2] [--clusters C]
+
+``--clusters C``: instead of a model per test point, C models trained once (what a model of
+local bases would do offline): k-means (seeded) of the training samples' scaled parameters, each
+cluster's basis the K training samples nearest to its centre (the balls overlap), each test
+point solved by the model of the nearest centre.
 
 Distance: the reduced model's scaled parameters (log10(kappa/speed), width, log10 speed in the
 unit cube of the training bounds), the metric its Newton start uses.  Per point and model: the
@@ -18,6 +23,7 @@ clustered local-basis model, trained offline, would be built on.)
 from __future__ import annotations
 
 import argparse
+import multiprocessing
 import time
 from concurrent.futures import ProcessPoolExecutor
 
@@ -70,6 +76,52 @@ def run_point(args):
     return i, k / s, out
 
 
+def run_cluster(args):
+    rom_path, train_path, test_path, centre, members, K, label = args
+    from porosurrogate.rom import load_rom, train_rom
+    from porosurrogate.snapshots.store import open_dataset
+
+    glob = load_rom(rom_path)
+    tr, te = open_dataset(train_path), open_dataset(test_path)
+    rom = train_rom(tr, tol=None, size=(K, K), hyper=False, progress=False, indices=np.sort(members))
+    out = []
+    for i in centre:
+        k, w, s = (float(te[c].values[i]) for c in ("kappa", "width", "speed"))
+        x = np.concatenate([np.asarray(te["u"].values[i], float).ravel() / glob.length,
+                            np.asarray(te["p"].values[i], float) / glob.stress])
+        out.append((i, label, _errors(rom, _solve(rom, k, w, s), x, te, i)))
+    return out
+
+
+def clustered(a, ks, pts, pool):
+    """{test position: {label: errors}} of the C cluster models per K."""
+    from scipy.cluster.vq import kmeans2
+
+    from porosurrogate.rom import load_rom
+    from porosurrogate.rom.model import scaled_parameters
+    from porosurrogate.snapshots.store import open_dataset
+
+    glob = load_rom(a.rom)
+    tr, te = open_dataset(a.train), open_dataset(a.test)
+    ok = np.flatnonzero(np.asarray(tr["status"].values) == 0)
+    z = scaled_parameters(tr["kappa"].values[ok], tr["width"].values[ok], tr["speed"].values[ok], glob.bounds)
+    zt = scaled_parameters(te["kappa"].values[pts], te["width"].values[pts], te["speed"].values[pts], glob.bounds)
+    centres, _ = kmeans2(z, a.clusters, seed=0, minit="++")
+    owner = np.argmin(np.linalg.norm(zt[:, None] - centres[None], axis=2), axis=1)
+    jobs = []
+    for K in ks:
+        for c in range(a.clusters):
+            members = ok[np.argsort(np.linalg.norm(z - centres[c], axis=1))[:K]]
+            mine = [pts[j] for j in np.flatnonzero(owner == c)]
+            if mine:
+                jobs.append((a.rom, a.train, a.test, mine, members, K, f"C={a.clusters} K={K}"))
+    res = {}
+    for rows in pool.map(run_cluster, jobs):
+        for i, label, err in rows:
+            res.setdefault(i, {})[label] = err
+    return res
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rom", required=True, help="the global reduced model (train-rom)")
@@ -78,6 +130,7 @@ def main():
     ap.add_argument("--k", default="32,48", help="local basis sizes (nearest samples)")
     ap.add_argument("--points", default=None, help="test positions (default: every converged one)")
     ap.add_argument("--workers", type=int, default=1)
+    ap.add_argument("--clusters", type=int, default=0, help="C > 0: C cluster models instead of one per point")
     a = ap.parse_args()
     from porosurrogate.snapshots.store import open_dataset
 
@@ -86,8 +139,14 @@ def main():
     pts = ([int(v) for v in a.points.split(",")] if a.points
            else np.flatnonzero(np.asarray(te["status"].values) == 0).tolist())
     jobs = [(a.rom, a.train, a.test, i, ks) for i in pts]
-    with ProcessPoolExecutor(a.workers) as pool:
-        results = sorted(pool.map(run_point, jobs))
+    # spawn: the parent has loaded the reduced model (OpenMP) before the clustered jobs start
+    with ProcessPoolExecutor(a.workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+        if a.clusters:
+            res = clustered(a, ks, pts, pool)
+            mob = te["kappa"].values / te["speed"].values
+            results = [(i, float(mob[i]), res[i]) for i in pts]
+        else:
+            results = sorted(pool.map(run_point, jobs))
     labels = list(results[0][2])
     print("p field relative L2 error [%] (projection floor on that model's basis); largest main-QoI error [%]")
     print("%4s %9s " % ("pt", "k/Om") + " ".join("%30s" % lab for lab in labels))
