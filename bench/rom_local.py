@@ -24,12 +24,37 @@ from __future__ import annotations
 
 import argparse
 import multiprocessing
-import time
 from concurrent.futures import ProcessPoolExecutor
+from functools import lru_cache
 
 import numpy as np
 
 NAMES = ("fluid_load_bs", "solid_load_bs", "fluid_load_ls", "solid_load_ls", "total_load", "peak_pressure")
+
+
+@lru_cache(maxsize=1)
+def _load(rom_path, train_path, test_path):
+    """(global model, training set, test set), once per worker process."""
+    from porosurrogate.rom import load_rom
+    from porosurrogate.snapshots.store import open_dataset
+
+    return load_rom(rom_path), open_dataset(train_path), open_dataset(test_path)
+
+
+def _scaled_training(tr, bounds):
+    """(converged training positions, their scaled parameters)."""
+    from porosurrogate.rom.model import scaled_parameters
+
+    ok = np.flatnonzero(np.asarray(tr["status"].values) == 0)
+    return ok, scaled_parameters(tr["kappa"].values[ok], tr["width"].values[ok], tr["speed"].values[ok], bounds)
+
+
+def _test_point(glob, te, i):
+    """(kappa, width, speed, nondimensional true state) of test sample i."""
+    from porosurrogate.rom.basis import states_from_dataset
+
+    k, w, s = (float(te[c].values[i]) for c in ("kappa", "width", "speed"))
+    return k, w, s, states_from_dataset(te, [i], glob.length, glob.stress)[:, 0]
 
 
 def _errors(rom, sol, x, te, i):
@@ -51,44 +76,33 @@ def _solve(rom, k, w, s):
 
 def run_point(args):
     rom_path, train_path, test_path, i, ks = args
-    from porosurrogate.rom import load_rom, train_rom
+    from porosurrogate.rom import train_rom
     from porosurrogate.rom.model import scaled_parameters
     from porosurrogate.rom.train import unreduced
-    from porosurrogate.snapshots.store import open_dataset
 
-    glob = load_rom(rom_path)
-    tr, te = open_dataset(train_path), open_dataset(test_path)
-    k, w, s = (float(te[c].values[i]) for c in ("kappa", "width", "speed"))
-    x = np.concatenate([np.asarray(te["u"].values[i], float).ravel() / glob.length,
-                        np.asarray(te["p"].values[i], float) / glob.stress])
+    glob, tr, te = _load(rom_path, train_path, test_path)
+    k, w, s, x = _test_point(glob, te, i)
     out = {}
     for label, rom in (("global", glob), ("global unreduced", unreduced(glob))):
         out[label] = _errors(rom, _solve(rom, k, w, s), x, te, i)
-    ok = np.flatnonzero(np.asarray(tr["status"].values) == 0)
-    z = scaled_parameters(tr["kappa"].values[ok], tr["width"].values[ok], tr["speed"].values[ok], glob.bounds)
+    ok, z = _scaled_training(tr, glob.bounds)
     z0 = scaled_parameters([k], [w], [s], glob.bounds)[0]
     order = ok[np.argsort(np.linalg.norm(z - z0, axis=1))]
     for K in ks:
-        t0 = time.perf_counter()
         rom = train_rom(tr, tol=None, size=(K, K), hyper=False, progress=False, indices=np.sort(order[:K]))
         out[f"local K={K}"] = _errors(rom, _solve(rom, k, w, s), x, te, i)
-        out[f"local K={K}"] += (time.perf_counter() - t0,)
     return i, k / s, out
 
 
 def run_cluster(args):
-    rom_path, train_path, test_path, centre, members, K, label = args
-    from porosurrogate.rom import load_rom, train_rom
-    from porosurrogate.snapshots.store import open_dataset
+    rom_path, train_path, test_path, owned, members, K, label = args
+    from porosurrogate.rom import train_rom
 
-    glob = load_rom(rom_path)
-    tr, te = open_dataset(train_path), open_dataset(test_path)
+    glob, tr, te = _load(rom_path, train_path, test_path)
     rom = train_rom(tr, tol=None, size=(K, K), hyper=False, progress=False, indices=np.sort(members))
     out = []
-    for i in centre:
-        k, w, s = (float(te[c].values[i]) for c in ("kappa", "width", "speed"))
-        x = np.concatenate([np.asarray(te["u"].values[i], float).ravel() / glob.length,
-                            np.asarray(te["p"].values[i], float) / glob.stress])
+    for i in owned:
+        k, w, s, x = _test_point(glob, te, i)
         out.append((i, label, _errors(rom, _solve(rom, k, w, s), x, te, i)))
     return out
 
@@ -97,14 +111,10 @@ def clustered(a, ks, pts, pool):
     """{test position: {label: errors}} of the C cluster models per K."""
     from scipy.cluster.vq import kmeans2
 
-    from porosurrogate.rom import load_rom
     from porosurrogate.rom.model import scaled_parameters
-    from porosurrogate.snapshots.store import open_dataset
 
-    glob = load_rom(a.rom)
-    tr, te = open_dataset(a.train), open_dataset(a.test)
-    ok = np.flatnonzero(np.asarray(tr["status"].values) == 0)
-    z = scaled_parameters(tr["kappa"].values[ok], tr["width"].values[ok], tr["speed"].values[ok], glob.bounds)
+    glob, tr, te = _load(a.rom, a.train, a.test)
+    ok, z = _scaled_training(tr, glob.bounds)
     zt = scaled_parameters(te["kappa"].values[pts], te["width"].values[pts], te["speed"].values[pts], glob.bounds)
     centres, _ = kmeans2(z, a.clusters, seed=0, minit="++")
     owner = np.argmin(np.linalg.norm(zt[:, None] - centres[None], axis=2), axis=1)
@@ -138,7 +148,6 @@ def main():
     te = open_dataset(a.test)
     pts = ([int(v) for v in a.points.split(",")] if a.points
            else np.flatnonzero(np.asarray(te["status"].values) == 0).tolist())
-    jobs = [(a.rom, a.train, a.test, i, ks) for i in pts]
     # spawn: the parent has loaded the reduced model (OpenMP) before the clustered jobs start
     with ProcessPoolExecutor(a.workers, mp_context=multiprocessing.get_context("spawn")) as pool:
         if a.clusters:
@@ -146,7 +155,7 @@ def main():
             mob = te["kappa"].values / te["speed"].values
             results = [(i, float(mob[i]), res[i]) for i in pts]
         else:
-            results = sorted(pool.map(run_point, jobs))
+            results = sorted(pool.map(run_point, [(a.rom, a.train, a.test, i, ks) for i in pts]))
     labels = list(results[0][2])
     print("p field relative L2 error [%] (projection floor on that model's basis); largest main-QoI error [%]")
     print("%4s %9s " % ("pt", "k/Om") + " ".join("%30s" % lab for lab in labels))
@@ -154,7 +163,7 @@ def main():
     for i, mob, out in results:
         cells = []
         for lab in labels:
-            floor, ep, qe = out[lab][:3]
+            floor, ep, qe = out[lab]
             qmax = max(qe.values())
             table[lab].append((floor, ep, qmax, qe))
             cells.append("%30s" % ("fail (floor %.2f)" % (100 * floor) if np.isnan(ep)
