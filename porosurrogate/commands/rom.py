@@ -25,11 +25,14 @@ def run(args) -> int:
 
     rom = load_rom(args.model)
     sol = rom.solve(args.kappa, args.width, args.speed, check=args.check)
-    out = {**sol.qoi, "online_time": sol.online_time, "reduced_dimension": rom.reduced_dimension,
-           "sampled_elements": rom.sampled_elements, "error_indicator": sol.error_indicator,
+    answering = sol.model  # this model, or the member of a clustered model that answered
+    out = {**sol.qoi, "online_time": sol.online_time, "reduced_dimension": answering.reduced_dimension,
+           "sampled_elements": answering.sampled_elements, "error_indicator": sol.error_indicator,
            "indicators": sol.indicators,
            "online_time_split": sol.timing, "newton_iterations": sol.newton["iterations"],
            "newton_history": sol.newton["history"], "start_sample": sol.start_sample, "params": sol.params}
+    if sol.cluster is not None:
+        out["cluster"] = sol.cluster
     if sol.full_residual is not None:
         out["full_residual"] = sol.full_residual
     if args.json:
@@ -40,14 +43,14 @@ def run(args) -> int:
         from ..fom.bearing_plots import write_vtu
 
         p = sol.params
-        fm = rom.full_model(p["width"], p["speed"], p["kappa"])
+        fm = answering.full_model(p["width"], p["speed"], p["kappa"])
         x = sol.state()
         f = sol.fields()
         write_vtu(SimpleNamespace(model=fm, x=x, fields=lambda: f), args.vtu)
     q = sol.qoi
     report(args, (
         f"reduced bearing kappa={args.kappa:.3g} m^2 width={args.width * 1e3:.3g} mm speed={args.speed:g} rad/s "
-        f"({rom.reduced_dimension} modes, {rom.sampled_elements['cells']} sampled cells)\n"
+        f"({answering.reduced_dimension} modes, {answering.sampled_elements['cells']} sampled cells)\n"
         f"  loads [N]: BS fluid {q['fluid_load_bs']:.4g} solid {q['solid_load_bs']:.4g}; "
         f"LS fluid {q['fluid_load_ls']:.4g} solid {q['solid_load_ls']:.4g}\n"
         f"  fluid load fraction BS {q['fluid_load_fraction_bs']:.3f} LS {q['fluid_load_fraction_ls']:.3f}; "

@@ -21,7 +21,14 @@ def add_arguments(p):
     p.add_argument("--band-weight", type=float, default=None,
                    help="weight of the contact band's displacement in the POD inner product (default 30; 1 = plain)")
     p.add_argument("--no-hyper", action="store_true", help="no hyper-reduction: every cell with weight 1 (slow)")
-    p.add_argument("--ecsw-tol", type=float, default=None, help="ECSW fit tolerance (default 1e-2)")
+    p.add_argument("--ecsw-tol", type=float, default=None,
+                   help="ECSW fit tolerance (default 1e-2; 3e-3 with --clusters)")
+    p.add_argument("--clusters", type=int, default=None, metavar="C",
+                   help="a model of local bases: C models, each on the samples nearest one k-means cluster "
+                        "(instead of one global basis; docs/rom.md section 8)")
+    p.add_argument("--cluster-size", type=int, default=None, metavar="K",
+                   help="with --clusters: training samples (and modes per block) of each local model (default 48)")
+    p.add_argument("--workers", type=int, default=1, help="with --clusters: local models trained in parallel")
     p.add_argument("--out", required=True, metavar="ROM.nc", help="reduced model file to write (netCDF)")
     add_common_output(p)
 
@@ -50,8 +57,14 @@ def run(args) -> int:
         raise ParameterError(f"--ecsw-tol = {etol} is out of range: allowed (0, 1)")
     if not args.out.endswith(".nc"):
         raise ParameterError(f"--out {args.out!r} must name a netCDF file (.nc)")
-    rom = train_rom(args.dataset, tol=tol, size=size, hyper=not args.no_hyper, progress=not args.quiet,
-                    ecsw_tol=etol, band_weight=bw)
+    if args.clusters is None:
+        for flag in ("cluster_size", "workers"):
+            if getattr(args, flag) not in (None, 1):
+                raise ParameterError(f"--{flag.replace('_', '-')} is only used with --clusters")
+        rom = train_rom(args.dataset, tol=tol, size=size, hyper=not args.no_hyper, progress=not args.quiet,
+                        ecsw_tol=etol, band_weight=bw)
+    else:
+        return _run_clustered(args, bw)
     rom.save(args.out)
     if args.plot:
         from ..rom.plots import plot_singular_values
@@ -70,4 +83,36 @@ def run(args) -> int:
         f"reduced model {args.out}: {m['n_train']} training samples, basis u {rom.r_u} + p {rom.r_p} modes\n"
         f"  sampled: {se['cells']} of {se['cells_total']} cells (ECSW residual {m['ecsw']['residual']:.2e}), "
         f"{se['film_facets']} film and {se['contact_facets']} contact facets; offline {m['offline_seconds']:.1f} s"))
+    return 0
+
+
+def _run_clustered(args, band_weight) -> int:
+    from ..rom.clustered import DEFAULT_CLUSTER_ECSW_TOL, DEFAULT_CLUSTER_SIZE, train_clustered_rom
+
+    if args.tol is not None or args.size is not None:
+        raise ParameterError("--tol and --size are not used with --clusters (each local model keeps all "
+                             "--cluster-size snapshots per block)")
+    K = DEFAULT_CLUSTER_SIZE if args.cluster_size is None else args.cluster_size
+    etol = DEFAULT_CLUSTER_ECSW_TOL if args.ecsw_tol is None else args.ecsw_tol
+    rom = train_clustered_rom(args.dataset, clusters=args.clusters, cluster_size=K, hyper=not args.no_hyper,
+                              ecsw_tol=etol, workers=args.workers, progress=not args.quiet, band_weight=band_weight)
+    rom.save(args.out)
+    if args.plot:
+        from ..rom.plots import plot_singular_values
+
+        plot_singular_values(rom, args.plot)
+    m = rom.meta
+    se = rom.sampled_elements
+    out = {"model": "rom", "out": args.out, "layout": "clusters", "n_clusters": m["n_clusters"],
+           "cluster_size": m["cluster_size"], "reduced_dimension": rom.reduced_dimension,
+           "basis": {"u": rom.r_u, "p": rom.r_p}, "sampled_elements": se,
+           "ecsw": [mm.meta["ecsw"] for mm in rom.members], "hyper": m["hyper"], "n_train": m["n_train"],
+           "mesh_level": m["mesh_level"], "offline_seconds": m["offline_seconds"], "members": m["members"]}
+    if args.json:
+        write_json(args.json, out)
+    report(args, (
+        f"reduced model {args.out}: {m['n_clusters']} local models of {m['cluster_size']} of the {m['n_train']} "
+        f"training samples each, basis u {rom.r_u} + p {rom.r_p} modes\n"
+        f"  sampled cells per model: {', '.join(str(c) for c in se['cells_per_cluster'])} of {se['cells_total']}; "
+        f"offline {m['offline_seconds']:.1f} s"))
     return 0

@@ -39,6 +39,34 @@ def scaled_parameters(kappa, width, speed, bounds) -> np.ndarray:
     return (z - lo) / np.where(hi > lo, hi - lo, 1.0)
 
 
+class ValidationInterface:
+    """``predict`` and ``validation_extras`` of every reduced model (single or clustered): the
+    shared validation path (porosurrogate.validate) calls these.  The model supplies ``solve``
+    and ``failed_solution``."""
+
+    def predict(self, kappa, width, speed) -> dict:
+        """{qoi: {"mean": (n,)}} at points (vectorised over arrays); per-point solutions in
+        ``last_solutions_``."""
+        k, w, s = np.broadcast_arrays(np.atleast_1d(np.asarray(kappa, float)), np.atleast_1d(np.asarray(width, float)),
+                                      np.atleast_1d(np.asarray(speed, float)))
+        from ..fom.newton import ConvergenceError
+
+        sols = []
+        for a, b, c in zip(k, w, s):
+            try:
+                sols.append(self.solve(float(a), float(b), float(c)))
+            except ConvergenceError as exc:  # a failed point: NaN QoIs, infinite indicator
+                sols.append(self.failed_solution(float(a), float(b), float(c), exc))
+        self.last_solutions_ = sols
+        names = list(next((so.qoi for so in sols if so.failed is None), sols[0].qoi)) if sols else []
+        return {n: {"mean": np.array([so.qoi[n] for so in sols])} for n in names}
+
+    def validation_extras(self, dataset, indices, rel_errors: dict, fom: bool = False) -> dict:
+        from .validation import validation_extras
+
+        return validation_extras(self, dataset, indices, rel_errors, fom=fom)
+
+
 @dataclass
 class ReducedSolution:
     """A reduced solve: reduced coordinates ``q``, QoIs (SI), timing and diagnostics."""
@@ -55,6 +83,7 @@ class ReducedSolution:
     model: "ReducedModel" = field(repr=False, default=None)
     failed: str | None = None  # the error message of a failed solve (QoIs NaN)
     indicators: dict = field(default_factory=dict)  # every indicator computed (error_indicator is one)
+    cluster: int | None = None  # the member of a clustered model that answered
 
     def state(self) -> np.ndarray:
         """Nondimensional full state x = V q (u/L, p/G)."""
@@ -76,10 +105,12 @@ class ReducedSolution:
                "start_sample": self.start_sample}
         if self.full_residual is not None:
             out["full_residual"] = self.full_residual
+        if self.cluster is not None:
+            out["cluster"] = self.cluster
         return out
 
 
-class ReducedModel:
+class ReducedModel(ValidationInterface):
     """POD-Galerkin reduced bearing with ECSW hyper-reduction (``kind = "rom"``).
 
     Built by :func:`train_rom` or :func:`porosurrogate.rom.io.load_rom`; ``meta`` (JSON-able)
@@ -164,6 +195,10 @@ class ReducedModel:
         op = ReducedOperator(sb, self.V_loc, self.term_weights, r_u=self.r_u, bases=self._bases)
         self._bases = op.bases
         return op
+
+    def answering_model(self, kappa, width, speed) -> "ReducedModel":
+        """The single reduced model that answers at this point: this one (a clustered model picks a member)."""
+        return self
 
     def nearest(self, kappa, width, speed) -> int:
         z = scaled_parameters([kappa], [width], [speed], self.bounds)[0]
@@ -389,29 +424,6 @@ class ReducedModel:
         fm = model or self.full_model(p["width"], p["speed"], p["kappa"])
         r = fm.problem.residual(sol.state())
         return float(np.linalg.norm(r[fm.problem.free]))
-
-    # ---- the validation interface -------------------------------------------------
-    def predict(self, kappa, width, speed) -> dict:
-        """{qoi: {"mean": (n,)}} at points (vectorised over arrays); per-point solutions in
-        ``last_solutions_``."""
-        k, w, s = np.broadcast_arrays(np.atleast_1d(np.asarray(kappa, float)), np.atleast_1d(np.asarray(width, float)),
-                                      np.atleast_1d(np.asarray(speed, float)))
-        from ..fom.newton import ConvergenceError
-
-        sols = []
-        for a, b, c in zip(k, w, s):
-            try:
-                sols.append(self.solve(float(a), float(b), float(c)))
-            except ConvergenceError as exc:  # a failed point: NaN QoIs, infinite indicator
-                sols.append(self.failed_solution(float(a), float(b), float(c), exc))
-        self.last_solutions_ = sols
-        names = list(next((so.qoi for so in sols if so.failed is None), sols[0].qoi)) if sols else []
-        return {n: {"mean": np.array([so.qoi[n] for so in sols])} for n in names}
-
-    def validation_extras(self, dataset, indices, rel_errors: dict, fom: bool = False) -> dict:
-        from .validation import validation_extras
-
-        return validation_extras(self, dataset, indices, rel_errors, fom=fom)
 
     def save(self, path: str) -> None:
         from .io import save_rom

@@ -119,17 +119,18 @@ def fom_resolve(model, ds, indices, online) -> dict:
             cold.append(float("nan"))
             failed.append({"index": int(i), "kind": "cold", "seconds": time.perf_counter() - t0,
                            "message": str(exc)[:300]})
-        j = model.nearest(k, w, om)
+        m = model.answering_model(k, w, om)
+        j = m.nearest(k, w, om)
         if train is not None:  # the nearest training sample's stored state
             from .basis import states_from_dataset
 
-            pos = int(np.flatnonzero(np.asarray(train["sample"].values) == model.arrays["train_sample"][j])[0])
+            pos = int(np.flatnonzero(np.asarray(train["sample"].values) == m.arrays["train_sample"][j])[0])
             x0 = states_from_dataset(train, [pos], model.length, model.stress)[:, 0]
         else:  # its reconstruction from the basis
-            x0 = model.V @ model.arrays["train_q"][j]
+            x0 = m.V @ m.arrays["train_q"][j]
         from types import SimpleNamespace
 
-        init = SimpleNamespace(x=x0, kappa=float(model.arrays["train_kappa"][j]))
+        init = SimpleNamespace(x=x0, kappa=float(m.arrays["train_kappa"][j]))
         t0 = time.perf_counter()
         try:
             solve_bearing(mat, geo, mesh=model.meta["mesh_level"], options=model.options, initial=init)

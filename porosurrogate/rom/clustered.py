@@ -1,0 +1,165 @@
+"""Reduced model of local bases: C POD-Galerkin models, each on the training samples near one
+cluster of the parameter space (docs/rom.md, section 8).
+
+Offline: k-means (seeded) of the converged training samples' scaled parameters
+z = (log10(kappa/Omega), w, log10 Omega) in the unit cube of their bounds into C clusters;
+cluster c's model is a :class:`ReducedModel` trained (POD of all its snapshots, K + K modes, its
+own ECSW sample) on the K samples nearest to centre c, so neighbouring clusters overlap.
+Online: a query is solved by the model of the nearest centre, from that model's nearest
+training sample.  Every answer is a :class:`ReducedSolution` of one member; the validation
+interface (``predict``, ``validation_extras``) is the single model's.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+import numpy as np
+
+from ..params import ParameterError
+from .model import KIND, ReducedModel, ValidationInterface, scaled_parameters
+
+DEFAULT_CLUSTERS = 8
+DEFAULT_CLUSTER_SIZE = 48  # samples (and modes per block) per cluster; 32 and 48 measured (docs/rom.md, 8)
+DEFAULT_CLUSTER_ECSW_TOL = 3e-3  # a 1e-2 fit on one cluster's states lost the local basis' gain at 2 of 4
+# test points (p 1.7 -> 11 %); 3e-3 kept it (docs/experiments.md)
+
+
+class ClusteredReducedModel(ValidationInterface):
+    """C reduced models of local bases and the rule that picks one (``kind = "rom"``).
+
+    ``meta``: the cluster layout (``centres`` in the unit cube of ``param_lo``/``param_hi``,
+    ``members``: the training sample ids of each cluster) and the training settings;
+    ``members``: the C :class:`ReducedModel` objects."""
+
+    kind = KIND
+
+    def __init__(self, meta: dict, members: list):
+        if len(members) != len(meta["centres"]):
+            raise ParameterError(f"clustered reduced model: {len(members)} member models for "
+                                 f"{len(meta['centres'])} cluster centres (inconsistent file)")
+        self.meta = meta
+        self.members = list(members)
+        self.centres = np.asarray(meta["centres"], float)
+        self.bounds = (np.asarray(meta["param_lo"], float), np.asarray(meta["param_hi"], float))
+        first = self.members[0]
+        self.material, self.interference, self.options = first.material, first.interference, first.options
+        self.length, self.stress = first.length, first.stress
+        self.r_u, self.r_p = first.r_u, first.r_p
+
+    @property
+    def reduced_dimension(self) -> int:
+        return max(m.reduced_dimension for m in self.members)
+
+    @property
+    def sampled_elements(self) -> dict:
+        """The largest member's counts (what one online solve touches at most), and each member's cells."""
+        per = [m.sampled_elements for m in self.members]
+        out = {k: max(p[k] for p in per) for k in per[0]}
+        out["cells_per_cluster"] = [p["cells"] for p in per]
+        return out
+
+    def cluster_of(self, kappa, width, speed) -> int:
+        """The cluster whose centre is nearest to the point in the scaled parameters."""
+        z = scaled_parameters([kappa], [width], [speed], self.bounds)[0]
+        return int(np.argmin(np.linalg.norm(self.centres - z, axis=1)))
+
+    def answering_model(self, kappa, width, speed) -> ReducedModel:
+        self.members[0]._check_point(kappa, width, speed)
+        return self.members[self.cluster_of(kappa, width, speed)]
+
+    def solve(self, kappa, width, speed, check: bool = False, start=None):
+        """The reduced solve of the nearest cluster's model (``start``: a position among that
+        model's training samples)."""
+        sol = self.answering_model(kappa, width, speed).solve(kappa, width, speed, check=check, start=start)
+        sol.cluster = self.cluster_of(kappa, width, speed)
+        return sol
+
+    def failed_solution(self, kappa, width, speed, exc):
+        return self.answering_model(kappa, width, speed).failed_solution(kappa, width, speed, exc)
+
+    def full_model(self, width, speed, kappa):
+        return self.members[0].full_model(width, speed, kappa)
+
+    def save(self, path: str) -> None:
+        from .io import save_rom
+
+        save_rom(self, path)
+
+
+def _train_member(args):
+    """One cluster's model, as (meta, arrays) (a worker process returns plain data)."""
+    dataset, indices, kw = args
+    from .train import train_rom
+
+    rom = train_rom(dataset, indices=indices, progress=False, **kw)
+    rom.arrays.pop("Vp_vertices", None)
+    return rom.meta, rom.arrays
+
+
+def train_clustered_rom(dataset, clusters: int = DEFAULT_CLUSTERS, cluster_size: int = DEFAULT_CLUSTER_SIZE,
+                        hyper: bool = True, ecsw_tol: float = DEFAULT_CLUSTER_ECSW_TOL, seed: int = 0,
+                        workers: int = 1, progress: bool = True, allow_stale: bool = False,
+                        **train_kw) -> ClusteredReducedModel:
+    """Train C = ``clusters`` local models on a snapshot dataset (its path, or an open dataset
+    when ``workers`` is 1).  Each member keeps all ``cluster_size`` = K snapshots of its cluster
+    per block (K + K modes); ``train_kw`` go to :func:`train_rom` (e.g. ``band_weight``)."""
+    from scipy.cluster.vq import kmeans2
+
+    from ..snapshots.store import open_dataset
+    from .train import _training_samples
+
+    t0 = time.perf_counter()
+    for name, v, lo in (("clusters", clusters, 1), ("cluster size", cluster_size, 2), ("workers", workers, 1)):
+        if not isinstance(v, (int, np.integer)) or v < lo:
+            raise ParameterError(f"{name} = {v!r} is out of range: an integer >= {lo}")
+    ds = open_dataset(dataset) if isinstance(dataset, str) else dataset
+    if workers > 1 and not isinstance(dataset, str):
+        raise ParameterError("training on several workers needs the dataset's path, not an open dataset")
+    ok, *_ = _training_samples(ds, allow_stale)
+    if clusters > ok.size:
+        raise ParameterError(f"clusters = {clusters} is out of range: at most the {ok.size} converged samples")
+    K = min(int(cluster_size), ok.size)
+    k, w, om = (np.asarray(ds[c].values, float)[ok] for c in ("kappa", "width", "speed"))
+    raw = scaled_parameters(k, w, om, (np.zeros(3), np.ones(3)))
+    lo, hi = raw.min(axis=0), raw.max(axis=0)
+    z = scaled_parameters(k, w, om, (lo, hi))
+    centres, _ = kmeans2(z, int(clusters), seed=seed, minit="++")
+    members = [np.sort(ok[np.argsort(np.linalg.norm(z - c, axis=1))[:K]]) for c in centres]
+    kw = dict(train_kw, tol=None, size=(K, K), hyper=hyper, ecsw_tol=ecsw_tol, allow_stale=allow_stale)
+    jobs = [(dataset, m, kw) for m in members]
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=len(jobs), desc="train-rom: cluster models", file=sys.stderr, leave=False)
+    if workers > 1:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+            parts = []
+            for part in pool.map(_train_member, jobs):
+                parts.append(part)
+                if bar is not None:
+                    bar.update()
+    else:
+        parts = []
+        for job in jobs:
+            parts.append(_train_member(job))
+            if bar is not None:
+                bar.update()
+    if bar is not None:
+        bar.close()
+    roms = [ReducedModel(m, a) for m, a in parts]
+    sample = np.asarray(ds["sample"].values)
+    first = roms[0].meta
+    meta = {"layout": "clusters", "n_clusters": int(clusters), "cluster_size": K, "seed": int(seed),
+            "centres": centres.tolist(), "param_lo": lo.tolist(), "param_hi": hi.tolist(),
+            "members": [sample[m].astype(int).tolist() for m in members],
+            "choice": "nearest centre in (log10(kappa/speed), width, log10 speed) scaled to the training bounds",
+            "hyper": bool(hyper), "ecsw_tol": ecsw_tol if hyper else None, "n_train": int(ok.size),
+            "mesh_level": first["mesh_level"], "fom_source_sha256": first["fom_source_sha256"],
+            "dataset": first["dataset"], "offline_seconds": time.perf_counter() - t0}
+    return ClusteredReducedModel(meta, roms)
