@@ -182,9 +182,11 @@ def test_qoi_of_homogeneous_states_by_hand():
     assert q["min_pressure"] == pytest.approx(-500.0 * 1.75, rel=1e-12) and q["peak_pressure"] == pytest.approx(0.0, abs=1e-9)
 
 
+@pytest.mark.slow
 def test_drained_limit_matches_elastic_contact():
     """kappa = 1e-11: fluid load fraction < 5% on both surfaces, solid load within 2% of a
-    purely elastic contact solve (p = 0, no film) on the same mesh (acceptance 3)."""
+    purely elastic contact solve (p = 0, no film) on the same mesh (acceptance 3).  ~1-2 min:
+    slow (the default suite's coupled solves are the chain fixture's)."""
     g = BearingGeometry(width=3.5e-3)
     d = solve_bearing(preset("bearing", kappa=1e-11), g, "coarse")
     e = solve_bearing(preset("bearing", kappa=1e-11), g, "coarse", elastic=True)
@@ -321,10 +323,25 @@ def test_cli_bearing_json_vtu_plot_and_sweep(tmp_path):
 LOADS = ("fluid_load_bs", "solid_load_bs", "fluid_load_ls", "solid_load_ls", "total_load")
 
 
+def test_corrupt_neighbour_state_fails_at_the_initial_guess_of_the_continuation(chain):
+    """A neighbour state with a kappa that Newton cannot start from (NaN): the continuation in
+    log kappa from it is tried, fails at once, and says so (the default suite's check of the
+    fallback; the converging fallbacks are the slow test below)."""
+    from types import SimpleNamespace
+
+    s1, _ = chain
+    bad = np.full_like(s1.x, np.nan)
+    with pytest.raises(ConvergenceError, match=r"\(log kappa kappa=.*\): residual is not finite at the initial guess"):
+        solve_bearing(preset("bearing", kappa=1e-15), BearingGeometry(width=3.5e-3), "coarse",
+                      initial=SimpleNamespace(x=bad, kappa=1e-14))
+
+
+@pytest.mark.slow
 def test_neighbour_fallbacks_continuation_and_start_up(chain):
     """solve_bearing from a neighbour tries Newton straight to the target (the fixture's s2 converges
     so); if that fails it continues in log kappa from the neighbour's kappa; a neighbour state
-    without a kappa falls back to the start-up.  Each path for real on coarse (w = 3.5 mm)."""
+    without a kappa falls back to the start-up.  Each path for real on coarse (w = 3.5 mm);
+    ~4 min (slow: the default suite checks the failing fallback above)."""
     from types import SimpleNamespace
 
     s1, _ = chain
@@ -344,9 +361,6 @@ def test_neighbour_fallbacks_continuation_and_start_up(chain):
     cold = solve_bearing(preset("bearing", kappa=1e-13), g, "coarse", initial=bad)
     for k in LOADS:
         assert cold.qoi[k] == pytest.approx(cont.qoi[k], rel=1e-5), k
-    # with a kappa the continuation from the corrupt state is tried, fails, and is reported
-    with pytest.raises(ConvergenceError, match=r"\(log kappa kappa=.*\): residual is not finite at the initial guess"):
-        solve_bearing(preset("bearing", kappa=1e-15), g, "coarse", initial=SimpleNamespace(x=bad, kappa=1e-14))
 
 
 def test_campaign_model_solves_what_solve_bearing_solves(chain):

@@ -194,28 +194,30 @@ def test_the_path_retry_keeps_to_the_sample_budget(tmp_path):
 
 
 def test_the_path_retry_leaves_the_cold_retry_its_share(tmp_path):
-    """Seeded attempt and path steps of 0.4 s each, budget 4 s: the path needs 7 x 0.4 s (six
-    steps, two of them halved), so with a cold retry to follow it is stopped at PATH_SHARE (2 s)
-    and the cold start-up solves the sample within the budget; without one the path has the
-    whole budget and solves it."""
+    """Seeded attempt and path steps of 0.5 s each, budget 5.4 s: the path needs 7 x 0.5 s (six
+    steps, two of them halved), so with a cold retry to follow it is stopped at PATH_SHARE (2.7 s:
+    no step starts after it, and the sixth would start at 3.0 s) and the cold start-up solves the
+    sample within the budget; without one the path has the whole budget and solves it (3.5 s of
+    waiting: 1.9 s left for the runner's own work on a loaded host; 4 s with 0.4 s steps failed
+    once beside three other processes on the 2 cores)."""
     assert campaign.PATH_SHARE == 0.5
-    model = SlowPathModel(mesh="coarse", steps=3, far=30.0, delay=0.4)
+    model = SlowPathModel(mesh="coarse", steps=3, far=30.0, delay=0.5)
     design = Design(kappa=DESIGN.kappa[:2], width=DESIGN.width[:2], speed=DESIGN.speed[:2])
     got = {}
     for cold in (True, False):
         run = str(tmp_path / f"cold-{cold}")
         campaign.run_campaign(design, model, run, executor="serial", chain_length=3, progress=False,
-                              sample_timeout=4.0, cold_retry=cold)
+                              sample_timeout=5.4, cold_retry=cold)
         got[cold] = store.combine(run)
     ds = got[True]
     np.testing.assert_array_equal(ds["status"].values, [0, 0])
     assert int(ds["seeded_from"].values[1]) == -1 and ds["seed_kappa"].values[1] == 0.0  # the cold start-up's
-    assert 2.0 <= ds["wall_time"].values[1] < 4.0
+    assert 2.7 <= ds["wall_time"].values[1] < 5.4
     ds = got[False]
     np.testing.assert_array_equal(ds["status"].values, [0, 0])
     assert int(ds["seeded_from"].values[1]) == 0
     assert str(ds["message"].values[1]).startswith("path retry: solved along the straight path from sample 0")
-    assert ds["wall_time"].values[1] >= 2.8
+    assert ds["wall_time"].values[1] >= 3.5
 
 
 @dataclass

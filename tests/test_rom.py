@@ -396,4 +396,4 @@ def test_train_rom_help_states_the_model_defaults(capsys):
     text = " ".join(capsys.readouterr().out.split())
     assert f"(default {DEFAULT_SIZE[0]},{DEFAULT_SIZE[1]}," in text
     assert f"(default {DEFAULT_BAND_WEIGHT:g};" in text
-    assert f"(default {DEFAULT_ECSW_TOL:.0e})".replace("e-0", "e-") in text
+    assert f"(default {DEFAULT_ECSW_TOL:.0e};".replace("e-0", "e-") in text

@@ -603,18 +603,24 @@ def test_shipped_coarse_model_is_train_gp_of_the_shipped_dataset(tmp_path):
             assert loo <= 1.0 + 1e-9, (q, lam, loo)
 
 
+def test_shipped_default_model_is_multifidelity_and_resaves_to_itself(tmp_path):
+    """The model ``query`` uses without --model is a co-kriging calibrated to default, and a
+    loaded model saves to the same file (the refit from the shipped sets is the slow test below)."""
+    model = Surrogate.load(DEFAULT_MODEL)
+    assert model.kind == "gp-mf" and model.mesh_level_ == "default" and model.low_mesh_level_ == "coarse"
+    resaved = tmp_path / "resaved.nc"
+    model.save(str(resaved))
+    _same_file(DEFAULT_MODEL, resaved)
+
+
+@pytest.mark.slow
 def test_shipped_default_model_is_the_multifidelity_train_gp(tmp_path):
-    """The model ``query`` uses without --model is the co-kriging of the shipped coarse and
-    default training sets, as ``train-gp --high-fidelity`` writes it; calibrated to default."""
+    """The shipped default model is the co-kriging of the shipped coarse and default training
+    sets, as ``train-gp --high-fidelity`` writes it (~1-1.5 min)."""
     out = tmp_path / "refit_mf.nc"
     assert main(["train-gp", "--dataset", TRAIN, "--high-fidelity", TRAIN_DEFAULT, "--out", str(out),
                  "--quiet"]) == 0
     _same_file(DEFAULT_MODEL, out)
-    model = Surrogate.load(DEFAULT_MODEL)
-    assert model.kind == "gp-mf" and model.mesh_level_ == "default" and model.low_mesh_level_ == "coarse"
-    resaved = tmp_path / "resaved.nc"  # a loaded model saves to the same file
-    model.save(str(resaved))
-    _same_file(DEFAULT_MODEL, resaved)
 
 
 # ----------------------------------------------------------------------------- multi-fidelity
