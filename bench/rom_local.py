@@ -3,12 +3,16 @@ trained on the K training samples nearest to it (all K snapshots in each block, 
 against the global model (its own basis, with and without its ECSW sample) at the same point.
 
     python bench/rom_local.py --rom ROM.nc --train TRAIN.nc --test TEST.nc --k 32,48 \
-        [--points 1,4,7] [--workers 2] [--clusters C]
+        [--points 1,4,7] [--workers 2] [--clusters C | --trained LOCAL.nc]
 
 ``--clusters C``: instead of a model per test point, C models trained once (what a model of
 local bases would do offline): k-means (seeded) of the training samples' scaled parameters, each
 cluster's basis the K training samples nearest to its centre (the balls overlap), each test
 point solved by the model of the nearest centre.
+
+``--trained LOCAL.nc``: the model of local bases that ``train-rom --clusters`` wrote (with its
+ECSW samples), against the global model with its ECSW sample, every test point; the floor is
+that of the answering member's basis (the nearest centre's, or the fallback's that answered).
 
 Distance: the reduced model's scaled parameters (log10(kappa/speed), width, log10 speed in the
 unit cube of the training bounds), the metric its Newton start uses.  Per point and model: the
@@ -107,6 +111,25 @@ def run_cluster(args):
     return out
 
 
+@lru_cache(maxsize=1)
+def _load_trained(path):
+    from porosurrogate.rom import load_rom
+
+    return load_rom(path)
+
+
+def run_trained(args):
+    rom_path, train_path, test_path, trained_path, i = args
+    glob, _, te = _load(rom_path, train_path, test_path)
+    local = _load_trained(trained_path)
+    k, w, s, x = _test_point(glob, te, i)
+    out = {"global": _errors(glob, _solve(glob, k, w, s), x, te, i)}
+    sol = _solve(local, k, w, s)
+    member = local.answering_model(k, w, s) if sol is None else sol.model  # a fallback cluster's, if it answered
+    out[f"local C={len(local.members)} K={local.meta['cluster_size']}"] = _errors(member, sol, x, te, i)
+    return i, k / s, out
+
+
 def clustered(a, ks, pts, pool):
     """{test position: {label: errors}} of the C cluster models per K."""
     from scipy.cluster.vq import kmeans2
@@ -141,6 +164,7 @@ def main():
     ap.add_argument("--points", default=None, help="test positions (default: every converged one)")
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--clusters", type=int, default=0, help="C > 0: C cluster models instead of one per point")
+    ap.add_argument("--trained", default="", help="a model of local bases (train-rom --clusters) to evaluate")
     a = ap.parse_args()
     from porosurrogate.snapshots.store import open_dataset
 
@@ -150,7 +174,9 @@ def main():
            else np.flatnonzero(np.asarray(te["status"].values) == 0).tolist())
     # spawn: the parent has loaded the reduced model (OpenMP) before the clustered jobs start
     with ProcessPoolExecutor(a.workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-        if a.clusters:
+        if a.trained:
+            results = sorted(pool.map(run_trained, [(a.rom, a.train, a.test, a.trained, i) for i in pts]))
+        elif a.clusters:
             res = clustered(a, ks, pts, pool)
             mob = te["kappa"].values / te["speed"].values
             results = [(i, float(mob[i]), res[i]) for i in pts]

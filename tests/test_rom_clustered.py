@@ -59,6 +59,28 @@ def test_a_query_is_answered_by_the_nearest_centres_model(trained):
             assert sol.qoi["total_load"] == pytest.approx(float(ds["total_load"].values[pos]), rel=1e-3)
 
 
+def test_a_failed_solve_falls_back_to_the_next_nearest_centres_model(trained, monkeypatch):
+    """The nearest centre's model fails (its solve raises ConvergenceError): the next nearest
+    answers and the solution says which were tried; when every model tried fails, the error
+    names the clusters."""
+    from porosurrogate.fom.newton import ConvergenceError
+
+    _, rom, ds = trained
+    _, (k, w, s) = _sample(ds, rom.members[0].arrays["train_sample"][0])
+    first, second = (int(c) for c in rom.clusters_by_distance(k, w, s)[:2])
+
+    def fails(*args, **kwargs):
+        raise ConvergenceError("reduced Newton stalled (test)", [1.0, 0.5])
+
+    monkeypatch.setattr(rom.members[first], "solve", fails)
+    sol = rom.solve(k, w, s)
+    assert sol.cluster == second and sol.newton["clusters_tried"] == [first, second]
+    assert sol.model is rom.members[second] and np.isfinite(sol.qoi["total_load"])
+    monkeypatch.setattr(rom.members[second], "solve", fails)
+    with pytest.raises(ConvergenceError, match=rf"stalled \(test\) -- and the models of clusters \[{second}\] failed"):
+        rom.solve(k, w, s)
+
+
 def _scaled(rom, k, w, s):
     from porosurrogate.rom.model import scaled_parameters
 

@@ -6,7 +6,7 @@ z = (log10(kappa/Omega), w, log10 Omega) in the unit cube of their bounds into C
 cluster c's model is a :class:`ReducedModel` trained (POD of all its snapshots, K + K modes, its
 own ECSW sample) on the K samples nearest to centre c, so neighbouring clusters overlap.
 Online: a query is solved by the model of the nearest centre, from that model's nearest
-training sample.  Every answer is a :class:`ReducedSolution` of one member; the validation
+training sample; where that solve fails, by the next nearest centres' models (3 tries in all).  Every answer is a :class:`ReducedSolution` of one member; the validation
 interface (``predict``, ``validation_extras``) is the single model's.
 """
 
@@ -60,24 +60,50 @@ class ClusteredReducedModel(ValidationInterface):
         out["cells_per_cluster"] = [p["cells"] for p in per]
         return out
 
-    def cluster_of(self, kappa, width, speed) -> int:
-        """The cluster whose centre is nearest to the point in the scaled parameters."""
+    def clusters_by_distance(self, kappa, width, speed) -> np.ndarray:
+        """The clusters in order of their centres' distance to the point (scaled parameters)."""
         z = scaled_parameters([kappa], [width], [speed], self.bounds)[0]
-        return int(np.argmin(np.linalg.norm(self.centres - z, axis=1)))
+        return np.argsort(np.linalg.norm(self.centres - z, axis=1), kind="stable")
+
+    def cluster_of(self, kappa, width, speed) -> int:
+        """The cluster whose centre is nearest to the point."""
+        return int(self.clusters_by_distance(kappa, width, speed)[0])
 
     def answering_model(self, kappa, width, speed) -> ReducedModel:
+        """The nearest centre's model (the one that answers unless its solve fails)."""
         self.members[0]._check_point(kappa, width, speed)
         return self.members[self.cluster_of(kappa, width, speed)]
 
     def solve(self, kappa, width, speed, check: bool = False, start=None):
-        """The reduced solve of the nearest cluster's model (``start``: a position among that
-        model's training samples)."""
-        sol = self.answering_model(kappa, width, speed).solve(kappa, width, speed, check=check, start=start)
-        sol.cluster = self.cluster_of(kappa, width, speed)
-        return sol
+        """The reduced solve of the nearest centre's model; where it fails (every fallback of
+        ``ReducedModel.solve`` included), of the next nearest centres' models, up to
+        ``meta["tries"]`` models in all (default 3).  ``start``: a position among the first
+        model's training samples.  The solution's ``cluster`` names the model that answered,
+        its ``newton["clusters_tried"]`` every one tried; a failure of all raises the nearest
+        one's ConvergenceError, naming the others."""
+        from ..fom.newton import ConvergenceError
+
+        self.members[0]._check_point(kappa, width, speed)
+        order = self.clusters_by_distance(kappa, width, speed)[: int(self.meta.get("tries", 3))]
+        t0, failures = time.perf_counter(), []
+        for j, c in enumerate(order):
+            try:
+                sol = self.members[c].solve(kappa, width, speed, check=check, start=start if j == 0 else None)
+            except ConvergenceError as exc:
+                failures.append((int(c), exc))
+                continue
+            sol.cluster = int(c)
+            sol.newton["clusters_tried"] = [f[0] for f in failures] + [int(c)]
+            sol.online_time = time.perf_counter() - t0  # the failed models' time included
+            return sol
+        first = failures[0][1]
+        raise ConvergenceError(f"{first} -- and the models of clusters {[f[0] for f in failures[1:]]} failed too "
+                               "(the next nearest centres)", list(first.history)) from None
 
     def failed_solution(self, kappa, width, speed, exc):
-        return self.answering_model(kappa, width, speed).failed_solution(kappa, width, speed, exc)
+        sol = self.answering_model(kappa, width, speed).failed_solution(kappa, width, speed, exc)
+        sol.cluster = self.cluster_of(kappa, width, speed)
+        return sol
 
     def full_model(self, width, speed, kappa):
         return self.members[0].full_model(width, speed, kappa)
@@ -159,7 +185,7 @@ def train_clustered_rom(dataset, clusters: int = DEFAULT_CLUSTERS, cluster_size:
             "centres": centres.tolist(), "param_lo": lo.tolist(), "param_hi": hi.tolist(),
             "members": [sample[m].astype(int).tolist() for m in members],
             "choice": "nearest centre in (log10(kappa/speed), width, log10 speed) scaled to the training bounds",
-            "hyper": bool(hyper), "ecsw_tol": ecsw_tol if hyper else None, "n_train": int(ok.size),
+            "tries": 3, "hyper": bool(hyper), "ecsw_tol": ecsw_tol if hyper else None, "n_train": int(ok.size),
             "mesh_level": first["mesh_level"], "fom_source_sha256": first["fom_source_sha256"],
             "dataset": first["dataset"], "offline_seconds": time.perf_counter() - t0}
     return ClusteredReducedModel(meta, roms)
