@@ -6,7 +6,8 @@ z = (log10(kappa/Omega), w, log10 Omega) in the unit cube of their bounds into C
 cluster c's model is a :class:`ReducedModel` trained (POD of all its snapshots, K + K modes, its
 own ECSW sample) on the K samples nearest to centre c, so neighbouring clusters overlap.
 Online: a query is solved by the model of the nearest centre, from that model's nearest
-training sample; where that solve fails, by the next nearest centres' models (3 tries in all).  Every answer is a :class:`ReducedSolution` of one member; the validation
+training sample; where that solve fails, by the next nearest centres' models (3 tries in all).
+Every answer is a :class:`ReducedSolution` of one member; the validation
 interface (``predict``, ``validation_extras``) is the single model's.
 """
 
@@ -22,6 +23,7 @@ from .model import KIND, ReducedModel, ValidationInterface, scaled_parameters
 
 DEFAULT_CLUSTERS = 8
 DEFAULT_CLUSTER_SIZE = 48  # samples (and modes per block) per cluster; 32 and 48 measured (docs/rom.md, 8)
+DEFAULT_TRIES = 3  # models tried per query: the nearest centre's, then the next nearest where it fails
 DEFAULT_CLUSTER_ECSW_TOL = 3e-3  # a 1e-2 fit on one cluster's states lost the local basis' gain at 2 of 4
 # test points (p 1.7 -> 11 %); 3e-3 kept it (docs/experiments.md)
 
@@ -77,14 +79,14 @@ class ClusteredReducedModel(ValidationInterface):
     def solve(self, kappa, width, speed, check: bool = False, start=None):
         """The reduced solve of the nearest centre's model; where it fails (every fallback of
         ``ReducedModel.solve`` included), of the next nearest centres' models, up to
-        ``meta["tries"]`` models in all (default 3).  ``start``: a position among the first
+        ``meta["tries"]`` models in all (``DEFAULT_TRIES``).  ``start``: a position among the first
         model's training samples.  The solution's ``cluster`` names the model that answered,
         its ``newton["clusters_tried"]`` every one tried; a failure of all raises the nearest
         one's ConvergenceError, naming the others."""
         from ..fom.newton import ConvergenceError
 
         self.members[0]._check_point(kappa, width, speed)
-        order = self.clusters_by_distance(kappa, width, speed)[: int(self.meta.get("tries", 3))]
+        order = self.clusters_by_distance(kappa, width, speed)[: int(self.meta.get("tries", DEFAULT_TRIES))]
         t0, failures = time.perf_counter(), []
         for j, c in enumerate(order):
             try:
@@ -101,8 +103,9 @@ class ClusteredReducedModel(ValidationInterface):
                                "(the next nearest centres)", list(first.history)) from None
 
     def failed_solution(self, kappa, width, speed, exc):
-        sol = self.answering_model(kappa, width, speed).failed_solution(kappa, width, speed, exc)
-        sol.cluster = self.cluster_of(kappa, width, speed)
+        c = self.cluster_of(kappa, width, speed)
+        sol = self.members[c].failed_solution(kappa, width, speed, exc)
+        sol.cluster = c
         return sol
 
     def full_model(self, width, speed, kappa):
@@ -155,29 +158,17 @@ def train_clustered_rom(dataset, clusters: int = DEFAULT_CLUSTERS, cluster_size:
     members = [np.sort(ok[np.argsort(np.linalg.norm(z - c, axis=1))[:K]]) for c in centres]
     kw = dict(train_kw, tol=None, size=(K, K), hyper=hyper, ecsw_tol=ecsw_tol, allow_stale=allow_stale)
     jobs = [(dataset, m, kw) for m in members]
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
+    import contextlib
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
 
-        bar = tqdm(total=len(jobs), desc="train-rom: cluster models", file=sys.stderr, leave=False)
-    if workers > 1:
-        import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor
+    from tqdm.auto import tqdm
 
-        with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-            parts = []
-            for part in pool.map(_train_member, jobs):
-                parts.append(part)
-                if bar is not None:
-                    bar.update()
-    else:
-        parts = []
-        for job in jobs:
-            parts.append(_train_member(job))
-            if bar is not None:
-                bar.update()
-    if bar is not None:
-        bar.close()
+    pool = (ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) if workers > 1
+            else contextlib.nullcontext())
+    with pool:
+        parts = list(tqdm((pool.map if workers > 1 else map)(_train_member, jobs), total=len(jobs),
+                          desc="train-rom: cluster models", file=sys.stderr, leave=False, disable=not progress))
     roms = [ReducedModel(m, a) for m, a in parts]
     sample = np.asarray(ds["sample"].values)
     first = roms[0].meta
@@ -185,7 +176,7 @@ def train_clustered_rom(dataset, clusters: int = DEFAULT_CLUSTERS, cluster_size:
             "centres": centres.tolist(), "param_lo": lo.tolist(), "param_hi": hi.tolist(),
             "members": [sample[m].astype(int).tolist() for m in members],
             "choice": "nearest centre in (log10(kappa/speed), width, log10 speed) scaled to the training bounds",
-            "tries": 3, "hyper": bool(hyper), "ecsw_tol": ecsw_tol if hyper else None, "n_train": int(ok.size),
+            "tries": DEFAULT_TRIES, "hyper": bool(hyper), "ecsw_tol": ecsw_tol if hyper else None, "n_train": int(ok.size),
             "mesh_level": first["mesh_level"], "fom_source_sha256": first["fom_source_sha256"],
             "dataset": first["dataset"], "offline_seconds": time.perf_counter() - t0}
     return ClusteredReducedModel(meta, roms)

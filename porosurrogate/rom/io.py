@@ -48,6 +48,12 @@ def _stored(a) -> np.ndarray:
     return np.ascontiguousarray(a)
 
 
+def _layout_digest(member_digests: list, meta_json: str) -> str:
+    """The root digest of a clustered model: its layout's ``meta_json`` and the members' digests in order."""
+    return _digest({f"cluster_{c}": np.frombuffer(d.encode(), np.uint8) for c, d in enumerate(member_digests)},
+                   meta_json)
+
+
 def _write_arrays(group, arrays: dict) -> None:
     for name, a in arrays.items():
         dims = []
@@ -81,8 +87,7 @@ def save_rom(model, path: str) -> None:
     else:
         arrays, meta_json = {}, json.dumps(model.meta, sort_keys=True, default=float)
         parts = [_model_content(m) for m in members]
-        digest = _digest({f"cluster_{c}": np.frombuffer(p[2].encode(), np.uint8) for c, p in enumerate(parts)},
-                         meta_json)
+        digest = _layout_digest([p[2] for p in parts], meta_json)
 
     def write(tmp):
         with netCDF4.Dataset(tmp, "w", format="NETCDF4") as nc:
@@ -163,8 +168,8 @@ def load_rom(path: str, check_fom: bool = True):
         if absent:
             raise ParameterError(f"{path} lacks the groups {', '.join(absent)} of its {n_clusters} local models")
         meta_json = str(attrs["meta_json"])
-        listed = {n: np.frombuffer(str(groups[n][0].get("content_sha256", "")).encode(), np.uint8) for n in names}
-        if _digest(listed, meta_json) != attrs["content_sha256"]:
+        if _layout_digest([str(groups[n][0].get("content_sha256", "")) for n in names],
+                          meta_json) != attrs["content_sha256"]:
             raise ParameterError(f"{path}: the content does not match its content_sha256 (edited or corrupt file)")
         meta = _meta(path, meta_json)
         members = [_checked_model(path, f" (group {n})", groups[n][1], groups[n][0]) for n in names]
