@@ -132,19 +132,18 @@ def run_trained(args):
 
 def clustered(a, ks, pts, pool):
     """{test position: {label: errors}} of the C cluster models per K."""
-    from scipy.cluster.vq import kmeans2
-
+    from porosurrogate.rom.clustered import cluster_layout
     from porosurrogate.rom.model import scaled_parameters
 
     glob, tr, te = _load(a.rom, a.train, a.test)
     ok, z = _scaled_training(tr, glob.bounds)
     zt = scaled_parameters(te["kappa"].values[pts], te["width"].values[pts], te["speed"].values[pts], glob.bounds)
-    centres, _ = kmeans2(z, a.clusters, seed=0, minit="++")
-    owner = np.argmin(np.linalg.norm(zt[:, None] - centres[None], axis=2), axis=1)
     jobs = []
     for K in ks:
+        centres, near = cluster_layout(z, a.clusters, K, seed=0)  # the centres do not depend on K
+        owner = np.argmin(np.linalg.norm(zt[:, None] - centres[None], axis=2), axis=1)
         for c in range(a.clusters):
-            members = ok[np.argsort(np.linalg.norm(z - centres[c], axis=1))[:K]]
+            members = ok[near[c]]
             mine = [pts[j] for j in np.flatnonzero(owner == c)]
             if mine:
                 jobs.append((a.rom, a.train, a.test, mine, members, K, f"C={a.clusters} K={K}"))

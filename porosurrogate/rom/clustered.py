@@ -117,6 +117,15 @@ class ClusteredReducedModel(ValidationInterface):
         save_rom(self, path)
 
 
+def cluster_layout(z: np.ndarray, clusters: int, size: int, seed: int = 0):
+    """(centres (C, 3), for each centre the positions of the ``size`` rows of ``z`` nearest to it,
+    nearest first): k-means++ (``scipy.cluster.vq.kmeans2``, seeded) of the scaled parameters z."""
+    from scipy.cluster.vq import kmeans2
+
+    centres, _ = kmeans2(z, clusters, seed=seed, minit="++")
+    return centres, [np.argsort(np.linalg.norm(z - c, axis=1))[:size] for c in centres]
+
+
 def _train_member(args):
     """One cluster's model, as (meta, arrays) (a worker process returns plain data)."""
     dataset, indices, kw = args
@@ -134,8 +143,6 @@ def train_clustered_rom(dataset, clusters: int = DEFAULT_CLUSTERS, cluster_size:
     """Train C = ``clusters`` local models on a snapshot dataset (its path, or an open dataset
     when ``workers`` is 1).  Each member keeps all ``cluster_size`` = K snapshots of its cluster
     per block (K + K modes); ``train_kw`` go to :func:`train_rom` (e.g. ``band_weight``)."""
-    from scipy.cluster.vq import kmeans2
-
     from ..snapshots.store import open_dataset
     from .train import _training_samples
 
@@ -154,8 +161,8 @@ def train_clustered_rom(dataset, clusters: int = DEFAULT_CLUSTERS, cluster_size:
     raw = scaled_parameters(k, w, om, (np.zeros(3), np.ones(3)))
     lo, hi = raw.min(axis=0), raw.max(axis=0)
     z = scaled_parameters(k, w, om, (lo, hi))
-    centres, _ = kmeans2(z, int(clusters), seed=seed, minit="++")
-    members = [np.sort(ok[np.argsort(np.linalg.norm(z - c, axis=1))[:K]]) for c in centres]
+    centres, near = cluster_layout(z, int(clusters), K, seed)
+    members = [np.sort(ok[m]) for m in near]
     kw = dict(train_kw, tol=None, size=(K, K), hyper=hyper, ecsw_tol=ecsw_tol, allow_stale=allow_stale)
     jobs = [(dataset, m, kw) for m in members]
     import contextlib
