@@ -171,8 +171,12 @@ def train_clustered_rom(dataset, clusters: int = DEFAULT_CLUSTERS, cluster_size:
 
     from tqdm.auto import tqdm
 
-    pool = (ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) if workers > 1
-            else contextlib.nullcontext())
+    from ..snapshots.campaign import limit_worker_threads
+
+    # one BLAS thread per worker: two workers of two threads each on 2 cores made the ECSW fit
+    # 1.9x slower (docs/rom.md, section 8)
+    pool = (ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
+                                initializer=limit_worker_threads) if workers > 1 else contextlib.nullcontext())
     with pool:
         parts = list(tqdm((pool.map if workers > 1 else map)(_train_member, jobs), total=len(jobs),
                           desc="train-rom: cluster models", file=sys.stderr, leave=False, disable=not progress))

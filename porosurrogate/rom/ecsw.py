@@ -10,15 +10,39 @@ exact projected residual).  Non-negative weights xi >= 0 with
 and few non-zeros give the reduced residual sum_e xi_e V_e^T r_e(x) ~ V^T r(x) on the
 training states.  The fit is the Lawson-Hanson active-set NNLS stopped as soon as the
 tolerance is met (the sparsity of xi is the online speed).  Its least-squares
-sub-problems are solved on the Gram matrix of the active columns, grown by one column per
-outer iteration (a tiny ridge keeps the Cholesky factorisation defined when columns are
-almost dependent).
+sub-problems are solved with the Cholesky factor of the passive columns' Gram matrix (a tiny
+ridge keeps it defined when columns are almost dependent), grown by one row when a column
+enters and reduced by Givens rotations when one leaves, so no step refactorises or moves
+more than O(m + k^2) numbers for k passive columns; the pricing product G^T res, which only
+picks the entering column, runs in single precision (it reads G once per iteration).
 """
 
 from __future__ import annotations
 
 import numpy as np
 import scipy.linalg as sla
+from numba import njit
+
+
+@njit(cache=True)
+def _cholesky_delete(L, k, s):
+    """In place: the lower Cholesky factor L[:k, :k] of A becomes, in L[:k-1, :k-1], the factor
+    of A without row and column s (rows below s move up; Givens rotations of column pairs
+    (j, j+1), j >= s, remove the superdiagonal this leaves).  O(k^2)."""
+    for i in range(s, k - 1):
+        for c in range(i + 2):
+            L[i, c] = L[i + 1, c]
+    for j in range(s, k - 1):
+        a, b = L[j, j], L[j, j + 1]
+        r = np.hypot(a, b)
+        c, sn = a / r, b / r
+        for i in range(j, k - 1):
+            x, y = L[i, j], L[i, j + 1]
+            L[i, j] = c * x + sn * y
+            L[i, j + 1] = -sn * x + c * y
+    for i in range(k):
+        L[i, k - 1] = 0.0
+        L[k - 1, i] = 0.0
 
 
 def nnls_tolerance(G: np.ndarray, b: np.ndarray, tol: float, max_active: int | None = None, progress=None,
@@ -37,32 +61,28 @@ def nnls_tolerance(G: np.ndarray, b: np.ndarray, tol: float, max_active: int | N
         return xi, 0.0
     max_active = min(n, m + 1 if max_active is None else int(max_active), n)
     cap = max_active + 1
-    GP = np.empty((m, cap))
-    A = np.empty((cap, cap))
+    G32 = G.astype(np.float32)
     Gtb = G.T @ b
+    # passive columns in factor order: idx (columns of G), z (weights), slot (their column of GP;
+    # GP's first k columns are always the k passive ones, in the order they were stored)
+    GP = np.empty((m, cap))
+    Lf = np.zeros((cap, cap))  # lower Cholesky factor of the passive Gram matrix (+ ridge)
+    ridge = 1e-12
     idx: list[int] = []
+    slot: list[int] = []
     z = np.zeros(0)
     res = b.copy()
     rel = 1.0
     it = 0
 
-    Lf = np.zeros((cap, cap))  # lower Cholesky factor of the passive set's Gram matrix (+ ridge)
-    ridge = 1e-12
-
-    def refactor():
-        k = len(idx)
-        Ak = A[:k, :k].copy()
-        Ak.flat[:: k + 1] *= 1.0 + ridge
-        Lf[:k, :k] = np.linalg.cholesky(Ak)
-
-    def add_factor(k):
+    def add_factor(k, a, akk):
         """Append row k of the factor: L l = a, d = sqrt(a_kk - l.l)."""
         if k == 0:
-            Lf[0, 0] = np.sqrt(A[0, 0] * (1.0 + ridge))
+            Lf[0, 0] = np.sqrt(akk * (1.0 + ridge))
             return True
-        lvec = sla.solve_triangular(Lf[:k, :k], A[k, :k], lower=True, check_finite=False)
-        d2 = A[k, k] * (1.0 + ridge) - lvec @ lvec
-        if not d2 > 1e-14 * A[k, k]:
+        lvec = sla.solve_triangular(Lf[:k, :k], a, lower=True, check_finite=False)
+        d2 = akk * (1.0 + ridge) - lvec @ lvec
+        if not d2 > 1e-14 * akk:
             return False  # (numerically) dependent on the passive columns
         Lf[k, :k] = lvec
         Lf[k, k] = np.sqrt(d2)
@@ -73,26 +93,41 @@ def nnls_tolerance(G: np.ndarray, b: np.ndarray, tol: float, max_active: int | N
         y = sla.solve_triangular(Lf[:k, :k], Gtb[idx], lower=True, check_finite=False)
         return sla.solve_triangular(Lf[:k, :k], y, lower=True, trans="T", check_finite=False)
 
+    def remove(pos):
+        """Drop passive position pos: the factor loses its row and column, GP's last passive
+        column moves into the freed slot."""
+        k = len(idx)
+        _cholesky_delete(Lf, k, pos)
+        freed, last = slot[pos], k - 1
+        if freed != last:
+            GP[:, freed] = GP[:, last]
+            slot[slot.index(last)] = freed
+        del idx[pos], slot[pos]
+
+    def residual(zf):
+        zs = np.empty(len(idx))
+        zs[slot] = zf
+        return b - GP[:, : len(idx)] @ zs
+
     excluded = np.zeros(n, bool)
 
     while rel > tol and len(idx) < max_active:
-        w = G.T @ res
+        w = G32.T @ res.astype(np.float32)
         if idx:
             w[idx] = -np.inf
         w[excluded] = -np.inf
         j = int(np.argmax(w))
-        if not np.isfinite(w[j]) or w[j] <= 0.0:
+        if not np.isfinite(w[j]) or G[:, j] @ res <= 0.0:
             break
         k = len(idx)
         g = G[:, j]
-        A[k, :k] = A[:k, k] = GP[:, :k].T @ g
-        A[k, k] = g @ g
-        GP[:, k] = g
-        idx.append(j)
-        if not add_factor(k):
-            idx.pop()
+        a = (GP[:, :k].T @ g)[slot] if k else np.zeros(0)
+        if not add_factor(k, a, g @ g):
             excluded[j] = True
             continue
+        GP[:, k] = g
+        idx.append(j)
+        slot.append(k)
         xk = np.append(z, 0.0)  # current weights on the passive set
         while True:
             zn = solve()
@@ -105,20 +140,15 @@ def nnls_tolerance(G: np.ndarray, b: np.ndarray, tol: float, max_active: int | N
             xk = xk + alpha * (zn - xk)
             keep = xk > 1e-14 * max(xk.max(), 1e-300)
             keep[neg[np.argmin(ratios)]] = False  # the column that reached zero first leaves
-            sel = np.flatnonzero(keep)
-            kk = sel.size
-            GP[:, :kk] = GP[:, sel]
-            A[:kk, :kk] = A[np.ix_(sel, sel)]
-            idx = [idx[s] for s in sel]
-            xk = xk[sel]
-            if idx:
-                refactor()
+            for pos in np.flatnonzero(~keep)[::-1]:
+                remove(int(pos))
+            xk = xk[keep]
             if not idx:
                 z = np.zeros(0)
                 break
         xi[:] = 0.0
         xi[idx] = z
-        res = b - GP[:, : len(idx)] @ z
+        res = residual(z)
         rel = float(np.linalg.norm(res) / nb)
         if checkpoints is not None:
             for c in checkpoints:

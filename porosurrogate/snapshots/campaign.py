@@ -102,7 +102,7 @@ def single_thread_environment():
                 os.environ[k] = v
 
 
-def _limit_threads():
+def limit_worker_threads():
     """Inside a worker: one thread for the BLAS/OpenMP libraries already loaded, and the
     environment for those loaded later (MKL, for PARDISO)."""
     os.environ.update({k: "1" for k in THREAD_VARS})
@@ -221,7 +221,7 @@ def run_chain(model, run_dir: str, chain: list[int], points: list[dict], fields:
     ``model.solve`` and the cold retry only, as before.  ``limit_threads`` (in a worker
     process) sets one BLAS/OpenMP thread for good."""
     if limit_threads:
-        _limit_threads()
+        limit_worker_threads()
     info = store.read_campaign(run_dir)
     expected = info.get("mesh_fingerprint")
     if expected and store.mesh_fingerprint(model.reference_mesh()) != expected:
