@@ -49,3 +49,20 @@ def test_loose_fit_stops_at_its_tolerance_with_few_columns():
     loose = ckpt[0.2]
     assert np.linalg.norm(G @ loose - b) / np.linalg.norm(b) <= 0.2
     assert np.count_nonzero(loose) < np.count_nonzero(xi)
+
+
+def test_fixed_columns_keep_weight_one_and_the_tolerance_stays_relative_to_b():
+    rng = np.random.default_rng(3)
+    G = np.abs(rng.standard_normal((80, 300)))
+    b = G.sum(axis=1)
+    fixed = np.arange(0, 300, 10)
+    xi, rel = nnls_tolerance(G, b, 0.02, fixed=fixed)
+    assert np.all(xi[fixed] == 1.0) and np.all(xi >= 0.0)
+    assert np.linalg.norm(G @ xi - b) / np.linalg.norm(b) == pytest.approx(rel, rel=1e-10)
+    assert rel <= 0.02
+    # the fitted columns are chosen among the others only: dropping the fixed ones' share from b
+    # leaves the fit of the rest
+    free = np.setdiff1d(np.arange(300), fixed)
+    rest, rel_rest = nnls_tolerance(G[:, free], b - G[:, fixed].sum(axis=1), 0.02 * np.linalg.norm(b)
+                                    / np.linalg.norm(b - G[:, fixed].sum(axis=1)))
+    np.testing.assert_allclose(xi[free], rest, atol=1e-12)

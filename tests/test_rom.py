@@ -397,3 +397,7 @@ def test_train_rom_help_states_the_model_defaults(capsys):
     assert f"(default {DEFAULT_SIZE[0]},{DEFAULT_SIZE[1]}," in text
     assert f"(default {DEFAULT_BAND_WEIGHT:g};" in text
     assert f"(default {DEFAULT_ECSW_TOL:.0e};".replace("e-0", "e-") in text
+    from porosurrogate.rom.clustered import DEFAULT_CLUSTER_ECSW_TOL, DEFAULT_CLUSTER_SIZE
+
+    assert f"{DEFAULT_CLUSTER_ECSW_TOL:.0e} with --clusters)".replace("e-0", "e-") in text
+    assert f"(default {DEFAULT_CLUSTER_SIZE})" in text

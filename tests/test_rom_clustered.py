@@ -28,6 +28,24 @@ def trained(tmp_path_factory):
     return path, load_rom(path), open_dataset(TRAIN)
 
 
+def test_members_keep_their_film_cells_exact(trained):
+    """By default each member's ECSW fit leaves the cells under the film zone at weight 1."""
+    from porosurrogate.fom.bearing import BearingGeometry, BearingModel
+    from porosurrogate.rom.train import film_cells
+
+    _, rom, _ = trained
+    m = rom.members[0]
+    ref = BearingModel(m.material, BearingGeometry(width=m.meta["w_ref"], speed=1.0, interference=m.interference),
+                       m.meta["mesh_level"], m.options)
+    cells = film_cells(ref)
+    assert 0 < cells.size < m.meta["n_cells"] // 10 and rom.meta["exact_film_cells"]
+    for mm in rom.members:
+        sd = mm.sample_data
+        assert np.isin(cells, sd["cell_index"]).all()
+        assert np.all(sd["cell_weight"][np.isin(sd["cell_index"], cells)] == 1.0)
+        assert mm.meta["ecsw"]["exact_film_cells"] == cells.size
+
+
 def _sample(ds, sample_id):
     pos = int(np.flatnonzero(np.asarray(ds["sample"].values) == sample_id)[0])
     return pos, tuple(float(ds[c].values[pos]) for c in ("kappa", "width", "speed"))

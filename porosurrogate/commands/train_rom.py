@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import math
 
 from ..params import ParameterError
@@ -22,7 +23,10 @@ def add_arguments(p):
                    help="weight of the contact band's displacement in the POD inner product (default 30; 1 = plain)")
     p.add_argument("--no-hyper", action="store_true", help="no hyper-reduction: every cell with weight 1 (slow)")
     p.add_argument("--ecsw-tol", type=float, default=None,
-                   help="ECSW fit tolerance (default 1e-2; 3e-3 with --clusters)")
+                   help="ECSW fit tolerance (default 1e-2; 1e-3 with --clusters)")
+    p.add_argument("--exact-film-cells", action=argparse.BooleanOptionalAction, default=None,
+                   help="the cells under the film zone keep weight 1, ECSW fits the others "
+                        "(default: with --clusters only)")
     p.add_argument("--clusters", type=int, default=None, metavar="C",
                    help="a model of local bases: C models, each on the samples nearest one k-means cluster "
                         "(instead of one global basis; docs/rom.md section 8)")
@@ -62,7 +66,7 @@ def run(args) -> int:
             if getattr(args, flag) not in (None, 1):
                 raise ParameterError(f"--{flag.replace('_', '-')} is only used with --clusters")
         rom = train_rom(args.dataset, tol=tol, size=size, hyper=not args.no_hyper, progress=not args.quiet,
-                        ecsw_tol=etol, band_weight=bw)
+                        ecsw_tol=etol, band_weight=bw, exact_film_cells=bool(args.exact_film_cells))
     else:
         return _run_clustered(args, bw)
     rom.save(args.out)
@@ -95,7 +99,8 @@ def _run_clustered(args, band_weight) -> int:
     K = DEFAULT_CLUSTER_SIZE if args.cluster_size is None else args.cluster_size
     etol = DEFAULT_CLUSTER_ECSW_TOL if args.ecsw_tol is None else args.ecsw_tol
     rom = train_clustered_rom(args.dataset, clusters=args.clusters, cluster_size=K, hyper=not args.no_hyper,
-                              ecsw_tol=etol, workers=args.workers, progress=not args.quiet, band_weight=band_weight)
+                              ecsw_tol=etol, workers=args.workers, progress=not args.quiet, band_weight=band_weight,
+                              exact_film_cells=args.exact_film_cells is not False)
     rom.save(args.out)
     if args.plot:
         from ..rom.plots import plot_singular_values

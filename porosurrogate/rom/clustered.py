@@ -24,8 +24,8 @@ from .model import KIND, ReducedModel, ValidationInterface, scaled_parameters
 DEFAULT_CLUSTERS = 8
 DEFAULT_CLUSTER_SIZE = 48  # samples (and modes per block) per cluster; 32 and 48 measured (docs/rom.md, 8)
 DEFAULT_TRIES = 3  # models tried per query: the nearest centre's, then the next nearest where it fails
-DEFAULT_CLUSTER_ECSW_TOL = 3e-3  # a 1e-2 fit on one cluster's states lost the local basis' gain at 2 of 4
-# test points (p 1.7 -> 11 %); 3e-3 kept it (docs/experiments.md)
+DEFAULT_CLUSTER_ECSW_TOL = 1e-3  # with the film cells exact, the only setting measured within a third of the
+# unreduced QoI errors (docs/rom.md, section 8; 1e-2 lost the local basis' gain at 2 of 4 test points)
 
 
 class ClusteredReducedModel(ValidationInterface):
@@ -137,12 +137,14 @@ def _train_member(args):
 
 
 def train_clustered_rom(dataset, clusters: int = DEFAULT_CLUSTERS, cluster_size: int = DEFAULT_CLUSTER_SIZE,
-                        hyper: bool = True, ecsw_tol: float = DEFAULT_CLUSTER_ECSW_TOL, seed: int = 0,
+                        hyper: bool = True, ecsw_tol: float = DEFAULT_CLUSTER_ECSW_TOL,
+                        exact_film_cells: bool = True, seed: int = 0,
                         workers: int = 1, progress: bool = True, allow_stale: bool = False,
                         **train_kw) -> ClusteredReducedModel:
     """Train C = ``clusters`` local models on a snapshot dataset (its path, or an open dataset
     when ``workers`` is 1).  Each member keeps all ``cluster_size`` = K snapshots of its cluster
-    per block (K + K modes); ``train_kw`` go to :func:`train_rom` (e.g. ``band_weight``)."""
+    per block (K + K modes) and, by default, its film cells exact in its ECSW fit;
+    ``train_kw`` go to :func:`train_rom` (e.g. ``band_weight``)."""
     from ..snapshots.store import open_dataset
     from .train import _training_samples
 
@@ -163,7 +165,8 @@ def train_clustered_rom(dataset, clusters: int = DEFAULT_CLUSTERS, cluster_size:
     z = scaled_parameters(k, w, om, (lo, hi))
     centres, near = cluster_layout(z, int(clusters), K, seed)
     members = [np.sort(ok[m]) for m in near]
-    kw = dict(train_kw, tol=None, size=(K, K), hyper=hyper, ecsw_tol=ecsw_tol, allow_stale=allow_stale)
+    kw = dict(train_kw, tol=None, size=(K, K), hyper=hyper, ecsw_tol=ecsw_tol, exact_film_cells=exact_film_cells,
+              allow_stale=allow_stale)
     jobs = [(dataset, m, kw) for m in members]
     import contextlib
     import multiprocessing
@@ -187,7 +190,8 @@ def train_clustered_rom(dataset, clusters: int = DEFAULT_CLUSTERS, cluster_size:
             "centres": centres.tolist(), "param_lo": lo.tolist(), "param_hi": hi.tolist(),
             "members": [sample[m].astype(int).tolist() for m in members],
             "choice": "nearest centre in (log10(kappa/speed), width, log10 speed) scaled to the training bounds",
-            "tries": DEFAULT_TRIES, "hyper": bool(hyper), "ecsw_tol": ecsw_tol if hyper else None, "n_train": int(ok.size),
+            "tries": DEFAULT_TRIES, "hyper": bool(hyper), "ecsw_tol": ecsw_tol if hyper else None,
+            "exact_film_cells": bool(exact_film_cells and hyper), "n_train": int(ok.size),
             "mesh_level": first["mesh_level"], "fom_source_sha256": first["fom_source_sha256"],
             "dataset": first["dataset"], "offline_seconds": time.perf_counter() - t0}
     return ClusteredReducedModel(meta, roms)

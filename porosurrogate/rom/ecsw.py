@@ -46,12 +46,14 @@ def _cholesky_delete(L, k, s):
 
 
 def nnls_tolerance(G: np.ndarray, b: np.ndarray, tol: float, max_active: int | None = None, progress=None,
-                   checkpoints=None):
+                   checkpoints=None, fixed=None):
     """Sparse xi >= 0 with ||G xi - b|| <= tol ||b|| (Lawson-Hanson, early stop).
 
     Returns (xi, relative residual reached).  ``max_active`` bounds the number of non-zeros
     (the fit stops there even above tol).  ``checkpoints``: a dict whose keys are looser
-    tolerances; the first iterate below each is stored there (for studies of the tolerance)."""
+    tolerances; the first iterate below each is stored there (for studies of the tolerance).
+    ``fixed``: columns whose weight is 1, not fitted (the others fit b - G_fixed 1; the
+    tolerance stays relative to ||b||)."""
     G = np.asarray(G, float)
     b = np.asarray(b, float)
     m, n = G.shape
@@ -59,6 +61,9 @@ def nnls_tolerance(G: np.ndarray, b: np.ndarray, tol: float, max_active: int | N
     xi = np.zeros(n)
     if nb == 0.0:
         return xi, 0.0
+    fixed = np.zeros(0, int) if fixed is None else np.asarray(fixed, int)
+    xi[fixed] = 1.0
+    b = b - G[:, fixed].sum(axis=1)
     max_active = min(n, m + 1 if max_active is None else int(max_active), n)
     cap = max_active + 1
     G32 = G.astype(np.float32)
@@ -72,7 +77,7 @@ def nnls_tolerance(G: np.ndarray, b: np.ndarray, tol: float, max_active: int | N
     slot: list[int] = []
     z = np.zeros(0)
     res = b.copy()
-    rel = 1.0
+    rel = float(np.linalg.norm(res) / nb)
     it = 0
 
     def add_factor(k, a, akk):
@@ -110,6 +115,7 @@ def nnls_tolerance(G: np.ndarray, b: np.ndarray, tol: float, max_active: int | N
         return b - GP[:, : len(idx)] @ zs
 
     excluded = np.zeros(n, bool)
+    excluded[fixed] = True
 
     while rel > tol and len(idx) < max_active:
         w = G32.T @ res.astype(np.float32)
@@ -147,6 +153,7 @@ def nnls_tolerance(G: np.ndarray, b: np.ndarray, tol: float, max_active: int | N
                 z = np.zeros(0)
                 break
         xi[:] = 0.0
+        xi[fixed] = 1.0
         xi[idx] = z
         res = residual(z)
         rel = float(np.linalg.norm(res) / nb)

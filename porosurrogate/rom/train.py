@@ -56,7 +56,8 @@ def _bar(progress, total, desc):
 def train_rom(dataset, tol: float | None = DEFAULT_TOL, size=None, hyper: bool = True, progress: bool = True,
               ecsw_tol: float = DEFAULT_ECSW_TOL, allow_stale: bool = False, indicator_vertices: int = 40,
               vm_per_state: int = 4, perturbation: float = 0.25, max_active: int | None = None,
-              indices=None, max_rows: int = 9000, ecsw_checkpoints=(), band_weight: float = DEFAULT_BAND_WEIGHT) -> ReducedModel:
+              indices=None, max_rows: int = 9000, ecsw_checkpoints=(), band_weight: float = DEFAULT_BAND_WEIGHT,
+              exact_film_cells: bool = False) -> ReducedModel:
     """Train a reduced model on the converged samples of a snapshot dataset (an xarray
     Dataset from ``snapshots.store.open_dataset``, or its path).
 
@@ -68,7 +69,8 @@ def train_rom(dataset, tol: float | None = DEFAULT_TOL, size=None, hyper: bool =
     ECSW training states: every converged snapshot's projection V V^T x_i, and for as many
     samples as ``max_rows`` (rows of the NNLS system, r per state) allows, the state a
     fraction ``perturbation`` of the way to its nearest neighbour's (an off-manifold state
-    like a Newton iterate)."""
+    like a Newton iterate).  ``exact_film_cells``: the cells with a vertex on the film zone
+    keep weight 1 and ECSW fits the others (:func:`film_cells`)."""
     from ..fom.bearing import BearingModel
     from ..fom.qoi import cell_fields
     from ..snapshots.store import open_dataset
@@ -194,11 +196,13 @@ def train_rom(dataset, tol: float | None = DEFAULT_TOL, size=None, hyper: bool =
 
         t0 = time.perf_counter()
         ckpt = {float(c): None for c in ecsw_checkpoints if c > ecsw_tol}
-        xi, rel = nnls_tolerance(Gm, bv, ecsw_tol, max_active=max_active, progress=prog, checkpoints=ckpt)
+        exact = film_cells(ref) if exact_film_cells else np.zeros(0, int)
+        xi, rel = nnls_tolerance(Gm, bv, ecsw_tol, max_active=max_active, progress=prog, checkpoints=ckpt,
+                                 fixed=exact)
         if bar is not None:
             bar.close()
         ecsw_info = {"tolerance": ecsw_tol, "residual": rel, "states": len(bv) // (ru + rp) if ru + rp else 0,
-                     "perturbed_states": len(pert),
+                     "perturbed_states": len(pert), "exact_film_cells": int(exact.size),
                      "rows": int(Gm.shape[0]), "seconds": time.perf_counter() - t0}
         del Gm
     else:
@@ -246,6 +250,15 @@ def train_rom(dataset, tol: float | None = DEFAULT_TOL, size=None, hyper: bool =
     if hyper:
         rom.ecsw_path_ = {c: v for c, v in ckpt.items() if v is not None}  # looser fits, not saved
     return rom
+
+
+def film_cells(ref) -> np.ndarray:
+    """The cells with a vertex on the film zone of the reference bearing (285 of 7440 on
+    ``coarse``): the layer under the lubricated band, where the film's flux exchange and the
+    penalty contact act (docs/rom.md, section 3)."""
+    if ref.film is None:
+        return np.zeros(0, int)
+    return np.flatnonzero(np.isin(ref.mesh.t, ref.film_vertices).any(axis=0))
 
 
 def with_cell_weights(rom: ReducedModel, xi: np.ndarray, label: str = "") -> ReducedModel:
