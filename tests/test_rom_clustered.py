@@ -143,6 +143,8 @@ def test_validate_and_rom_commands_report_the_answering_model(trained, tmp_path,
     rep = json.loads(capsys.readouterr().out)
     assert rep["model"] == "rom" and rep["n_test"] == 2
     assert len(rep["sampled_elements"]["cells_per_cluster"]) == 2
+    assert rep["clusters_tried"] == [[rom.cluster_of(*_sample(ds, m.arrays["train_sample"][0])[1])]
+                                     for m in rom.members]  # each member's own sample: no fallback
     _, (k, w, s) = _sample(ds, rom.members[0].arrays["train_sample"][0])
     assert main(["rom", "--model", path, "--kappa", repr(k), "--width", repr(w), "--speed", repr(s),
                  "--json", "-", "--quiet"]) == 0
