@@ -119,7 +119,9 @@ def test_shipped_sobol_extensions_are_the_continued_sequence():
     """bearing_train_ext.nc (run from a CSV before --skip existed), bearing_train_ext2.nc and
     bearing_train_ext3.nc hold points 128-383, 384-639 and 640-767 of the training design's
     sequence: ``generate --design sobol --n 256 --seed 1 --skip 128``, ``--skip 384`` and
-    ``--n 128 --skip 640``."""
+    ``--n 128 --skip 640``.  Equal to a few ulp, not bit for bit: numpy's SIMD ``10**x`` rounds
+    differently on CPUs of other instruction sets (the files were written on another host), while
+    a point of another sequence or offset would differ in the first digits."""
     import xarray as xr
 
     root = Path(__file__).resolve().parents[1] / "datasets"
@@ -128,7 +130,7 @@ def test_shipped_sobol_extensions_are_the_continued_sequence():
         ext = dz.sobol(n, seed=1, skip=skip)
         with xr.open_dataset(root / name) as ds:
             for p in ("kappa", "width", "speed"):
-                np.testing.assert_array_equal(ds[p].values, getattr(ext, p))
+                np.testing.assert_allclose(ds[p].values, getattr(ext, p), rtol=1e-14, atol=0)
 
 
 def _dist(d, i, j):
