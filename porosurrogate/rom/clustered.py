@@ -102,6 +102,13 @@ class ClusteredReducedModel(ValidationInterface):
         raise ConvergenceError(f"{first} -- and the models of clusters {[f[0] for f in failures[1:]]} failed too "
                                "(the next nearest centres)", list(first.history)) from None
 
+    def validation_extras(self, dataset, indices, rel_errors: dict, fom: bool = False) -> dict:
+        """The shared keys, and ``clusters_tried``: per test point the clusters whose models were
+        tried, the answering one last (empty where every try failed)."""
+        out = super().validation_extras(dataset, indices, rel_errors, fom=fom)
+        out["clusters_tried"] = [s.newton.get("clusters_tried", []) for s in self.last_solutions_]
+        return out
+
     def failed_solution(self, kappa, width, speed, exc):
         c = self.cluster_of(kappa, width, speed)
         sol = self.members[c].failed_solution(kappa, width, speed, exc)

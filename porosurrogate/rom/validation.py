@@ -81,8 +81,6 @@ def validation_extras(model, ds, indices, rel_errors: dict, fom: bool = False) -
         "error_indicator": ind.tolist(),
         "newton_iterations": [int(s.newton["iterations"]) for s in sols],
         "newton_continuation_steps": [int(s.newton.get("continuation_steps", 0)) for s in sols],
-        **({"clusters_tried": [s.newton.get("clusters_tried", []) for s in sols]}
-           if any("clusters_tried" in s.newton for s in sols) else {}),
         "sampled_elements": model.sampled_elements, "reduced_dimension": model.reduced_dimension,
         "basis": {"u": model.r_u, "p": model.r_p},
     }
