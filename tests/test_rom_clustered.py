@@ -97,6 +97,9 @@ def test_a_failed_solve_falls_back_to_the_next_nearest_centres_model(trained, mo
     monkeypatch.setattr(rom.members[second], "solve", fails)
     with pytest.raises(ConvergenceError, match=rf"stalled \(test\) -- and the models of clusters \[{second}\] failed"):
         rom.solve(k, w, s)
+    rom.predict(k, w, s)  # the validation path: a NaN answer that still names the clusters tried
+    (failed,) = rom.last_solutions_
+    assert failed.failed and np.isnan(failed.qoi["total_load"]) and failed.newton["clusters_tried"] == [first, second]
 
 
 def _scaled(rom, k, w, s):

@@ -76,6 +76,10 @@ class ClusteredReducedModel(ValidationInterface):
         self.members[0]._check_point(kappa, width, speed)
         return self.members[self.cluster_of(kappa, width, speed)]
 
+    def clusters_to_try(self, kappa, width, speed) -> np.ndarray:
+        """The clusters whose models a solve tries, in order: the ``meta["tries"]`` nearest centres."""
+        return self.clusters_by_distance(kappa, width, speed)[: int(self.meta.get("tries", DEFAULT_TRIES))]
+
     def solve(self, kappa, width, speed, check: bool = False, start=None):
         """The reduced solve of the nearest centre's model; where it fails (every fallback of
         ``ReducedModel.solve`` included), of the next nearest centres' models, up to
@@ -86,7 +90,7 @@ class ClusteredReducedModel(ValidationInterface):
         from ..fom.newton import ConvergenceError
 
         self.members[0]._check_point(kappa, width, speed)
-        order = self.clusters_by_distance(kappa, width, speed)[: int(self.meta.get("tries", DEFAULT_TRIES))]
+        order = self.clusters_to_try(kappa, width, speed)
         t0, failures = time.perf_counter(), []
         for j, c in enumerate(order):
             try:
@@ -104,15 +108,17 @@ class ClusteredReducedModel(ValidationInterface):
 
     def validation_extras(self, dataset, indices, rel_errors: dict, fom: bool = False) -> dict:
         """The shared keys, and ``clusters_tried``: per test point the clusters whose models were
-        tried, the answering one last (empty where every try failed)."""
+        tried, the answering one last (where every try failed, all of them)."""
         out = super().validation_extras(dataset, indices, rel_errors, fom=fom)
-        out["clusters_tried"] = [s.newton.get("clusters_tried", []) for s in self.last_solutions_]
+        out["clusters_tried"] = [s.newton["clusters_tried"] for s in self.last_solutions_]
         return out
 
     def failed_solution(self, kappa, width, speed, exc):
+        """The NaN solution of a point where every model tried failed (``solve`` raised)."""
         c = self.cluster_of(kappa, width, speed)
         sol = self.members[c].failed_solution(kappa, width, speed, exc)
         sol.cluster = c
+        sol.newton["clusters_tried"] = [int(t) for t in self.clusters_to_try(kappa, width, speed)]
         return sol
 
     def full_model(self, width, speed, kappa):
