@@ -25,8 +25,6 @@ import os
 import sys
 import time
 
-import numpy as np
-
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
@@ -35,7 +33,6 @@ from porosurrogate.snapshots.adaptive import run_adaptive  # noqa: E402
 from porosurrogate.snapshots.models import make_model  # noqa: E402
 from porosurrogate.surrogate import Surrogate  # noqa: E402
 from porosurrogate.surrogate.acquisition import CRITERIA  # noqa: E402
-from porosurrogate.surrogate.gp import merge  # noqa: E402
 from porosurrogate.validate import validate  # noqa: E402
 
 KEY = ["fluid_load_fraction_bs", "fluid_load_fraction_ls", "fluid_load_bs", "solid_load_bs", "fluid_load_ls",
@@ -86,7 +83,7 @@ def main(argv=None) -> int:
           f"test set {os.path.basename(args.test)} ({results['base']['n_test']} converged)")
     print(f"# adaptive: {args.qoi}, criterion {args.criterion}, batches of {args.batch}, {args.workers} workers, {adaptive_time:.0f} s "
           f"(solves + refits); base fit {fit_time:.1f} s")
-    print(f"# converged training samples: " + ", ".join(f"{k} {v}" for k, v in n_ok.items()))
+    print("# converged training samples: " + ", ".join(f"{k} {v}" for k, v in n_ok.items()))
     print()
     print(f"| QoI | {' | '.join(f'{a} median / max' for a in arms)} |")
     print("|---|" + "---|" * len(arms))

@@ -139,7 +139,6 @@ def main(argv=None):
     tr_idx = np.flatnonzero(train["status"].values == 0)
     te_idx = np.flatnonzero(test["status"].values == 0)
     res = {"train": a.train, "test": a.test, "n_train": int(tr_idx.size), "n_test": int(te_idx.size)}
-    t0 = time.perf_counter()
     if a.rom:
         rom = load_rom(a.rom)
     else:

@@ -94,7 +94,7 @@ def single_point_time(model, dataset, indices, repeat: int = 3) -> float:
         warnings.simplefilter("ignore")
         for i in indices:
             args = [float(dataset[p].values[i]) for p in ("kappa", "width", "speed")]
-            for r in range(repeat):
+            for _ in range(repeat):
                 t0 = time.perf_counter()
                 model.predict(*args)
                 times.append(time.perf_counter() - t0)

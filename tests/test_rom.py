@@ -84,8 +84,6 @@ def test_projection_of_full_residual_equals_unreduced_reduced_residual(rom):
 def test_ecsw_weights_reproduce_training_reduced_residuals(rom, train_ds, few):
     """The sampled cells with their weights reproduce the exact projected cell residual of the
     training states (normalised per state and block as in the fit) to the fit tolerance."""
-    from porosurrogate.rom.reduced import ReducedOperator
-
     ru = rom.r_u
     num = den = 0.0
     for j, i in enumerate(few):

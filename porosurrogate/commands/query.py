@@ -48,7 +48,7 @@ def check_point(kappa, width, speed):
         check_value(name, v)
 
 
-def _table(model, path, points, answer) -> str:
+def _table(model, path, points) -> str:
     low = (f" and {model.low_.n_train} of the {model.low_mesh_level_} mesh" if model.kind == "gp-mf" else "")
     lines = [f"{path}: {model.kind} surrogate, answers calibrated to the {model.mesh_level_} mesh "
              f"({model.n_train} training samples at that level{low})"]
@@ -108,5 +108,5 @@ def run(args) -> int:
            "points": points}
     if args.json:
         write_json(args.json, out)
-    report(args, _table(model, path, points, pred))
+    report(args, _table(model, path, points))
     return 0
