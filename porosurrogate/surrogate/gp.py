@@ -46,7 +46,9 @@ DERIVED = {"fluid_solid_ratio_bs": "fluid_load_fraction_bs", "fluid_solid_ratio_
 PARAMETERS = ("kappa", "width", "speed")
 PARAMETER_UNITS = {"kappa": "m2", "width": "m", "speed": "rad/s"}
 PEAK_LOCATION = "peak_pressure_r"  # the peak's radial position, which says on which surface it sits (``peakgate``)
-POINT_BLOCK = 2048  # points per batched posterior evaluation: bounds the (QoI, point, sample) kernel arrays
+POINT_BLOCK = 256  # points per batched posterior evaluation: bounds the (QoI, point, sample) kernel arrays
+# (a 100 x 100 map of the 761-sample coarse model, alternating in one process, session 33: 0.99-1.13 s in
+# blocks of 256 against 1.35-1.52 s in blocks of 2048; 64, 128 and 512 no better)
 
 
 def fit_gp(X: np.ndarray, z: np.ndarray, restarts: int, seed: int):

@@ -69,10 +69,20 @@ def matern52(A: np.ndarray, B: np.ndarray, length_scale: np.ndarray) -> np.ndarr
 
 
 def matern52_of_squared_distance(d2: np.ndarray) -> np.ndarray:
-    """(1 + √5 d + 5d²/3) exp(−√5 d) of squared scaled distances d² (negative round-off clipped)."""
-    d2 = np.maximum(d2, 0.0)
-    d = np.sqrt(d2)
-    return (1.0 + SQRT5 * d + (5.0 / 3.0) * d2) * np.exp(-SQRT5 * d)
+    """(1 + √5 d + 5d²/3) exp(−√5 d) = (1 + s(1 + s/3)) e⁻ˢ, s = √5 d, of squared scaled distances
+    d² (negative round-off clipped); in place on three arrays of d²'s shape (a map's kernel arrays
+    are large, and fresh temporaries cost more than the arithmetic)."""
+    s = np.maximum(d2, 0.0)
+    np.sqrt(s, out=s)
+    s *= SQRT5
+    e = np.negative(s)
+    np.exp(e, out=e)
+    k = s * (1.0 / 3.0)
+    k += 1.0
+    k *= s
+    k += 1.0
+    k *= e
+    return k
 
 
 @dataclass
