@@ -1,6 +1,6 @@
 """Adaptive sampling against more Sobol' points, both arms from the same 32 coarse samples.
 
-    python bench/adaptive.py [--train datasets/bearing_train.nc] [--test datasets/bearing_test.nc]
+    python bench/adaptive.py [--train datasets/bearing_train.nc [datasets/bearing_train_ext.nc]] [--test datasets/bearing_test.nc]
                              [--n 32] [--batch 8] [--criterion eigf|width|ivr] [--workers 2]
                              [--run-dir /tmp/adaptive.run]
 
@@ -33,6 +33,7 @@ from porosurrogate.snapshots.adaptive import run_adaptive  # noqa: E402
 from porosurrogate.snapshots.models import make_model  # noqa: E402
 from porosurrogate.surrogate import Surrogate  # noqa: E402
 from porosurrogate.surrogate.acquisition import CRITERIA  # noqa: E402
+from porosurrogate.surrogate.gp import merge  # noqa: E402
 from porosurrogate.validate import validate  # noqa: E402
 
 KEY = ["fluid_load_fraction_bs", "fluid_load_fraction_ls", "fluid_load_bs", "solid_load_bs", "fluid_load_ls",
@@ -41,7 +42,9 @@ KEY = ["fluid_load_fraction_bs", "fluid_load_fraction_ls", "fluid_load_bs", "sol
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--train", default=os.path.join(ROOT, "datasets", "bearing_train.nc"))
+    ap.add_argument("--train", nargs="+", default=[os.path.join(ROOT, "datasets", "bearing_train.nc")],
+                    help="the training set's Sobol' sequence, in order (the first file with fields, for the base "
+                         "and the adaptive arm's seeds; e.g. datasets/bearing_train.nc datasets/bearing_train_ext.nc)")
     ap.add_argument("--test", default=os.path.join(ROOT, "datasets", "bearing_test.nc"))
     ap.add_argument("--base", type=int, default=32, help="training samples of the base arm (default 32)")
     ap.add_argument("--offset", type=int, default=0, help="first training sample of the base arm (default 0)")
@@ -55,11 +58,15 @@ def main(argv=None) -> int:
     ap.add_argument("--resume", action="store_true")
     args = ap.parse_args(argv)
 
-    train, test = store.open_dataset(args.train), store.open_dataset(args.test)
-    if str(train.attrs["fom_source_sha256"]) != store.fom_source_fingerprint():
+    parts, test = [store.open_dataset(p) for p in args.train], store.open_dataset(args.test)
+    if any(str(d.attrs["fom_source_sha256"]) != store.fom_source_fingerprint() for d in parts):
         raise SystemExit("the training set was computed by another FOM revision than this code: the Sobol' "
                          "arm would not be the same FOM as the adaptive arm")
-    base = train.isel(sample=slice(args.offset, args.offset + args.base))
+    train = merge(parts)
+    if args.offset + args.base > parts[0].sizes["sample"]:
+        raise SystemExit(f"the base (samples {args.offset}-{args.offset + args.base - 1}) must lie in the first "
+                         f"--train file ({parts[0].sizes['sample']} samples), whose fields seed the adaptive arm")
+    base = parts[0].isel(sample=slice(args.offset, args.offset + args.base))
     sobol = train.isel(sample=slice(args.offset, args.offset + args.base + args.n))
     if sobol.sizes["sample"] < args.base + args.n:
         raise SystemExit(f"the training set has {train.sizes['sample']} samples: --offset {args.offset} leaves too few "
