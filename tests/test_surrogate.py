@@ -516,21 +516,41 @@ def _groups(name, ga, gb):
         yield from _groups(f"{name}/{g}", ga.groups[g], gb.groups[g])
 
 
-def _same_file(a_path, b_path):
+def _metadata_without_fitted(attrs: dict) -> tuple[dict, dict]:
+    """(the file attributes with the metadata's ``variance_scale`` taken out, that λ per QoI): λ is
+    fitted state (the leave-one-out amplitude of the fitted hyperparameters), the rest is settings."""
+    attrs = dict(attrs)
+    if "metadata" not in attrs:
+        return attrs, {}
+    meta = json.loads(attrs["metadata"])
+    lam = meta.pop("variance_scale", {})
+    attrs["metadata"] = meta
+    return attrs, lam
+
+
+def _same_file(a_path, b_path, exact: bool = False):
+    """b is the file a, to round-off (``exact``: a re-save) or, for a refit, with the fitted state to
+    the optimiser's tolerance: L-BFGS-B stops in flat directions of the marginal likelihood ~1e-4
+    apart across scipy/BLAS builds (log marginal likelihood equal to 1e-9), which moves the
+    leave-one-out amplitude λ by up to ~4e-6 and the predicted means by up to ~3e-6 (the mean of a
+    log QoI, exp(m + s²/2), moves with λ; measured on session 33's host against the shipped files)."""
+    rtol_fit = 0.0 if exact else 2e-3
     with netCDF4.Dataset(a_path) as a, netCDF4.Dataset(b_path) as b:
         skip = {"created", "package_version"}
         for name, ga, gb in _groups("", a, b):
-            assert {k: ga.getncattr(k) for k in ga.ncattrs() if k not in skip} == \
-                   {k: gb.getncattr(k) for k in gb.ncattrs() if k not in skip}, name
+            attrs_a, lam_a = _metadata_without_fitted({k: ga.getncattr(k) for k in ga.ncattrs() if k not in skip})
+            attrs_b, lam_b = _metadata_without_fitted({k: gb.getncattr(k) for k in gb.ncattrs() if k not in skip})
+            assert attrs_a == attrs_b, name
+            assert set(lam_a) == set(lam_b), name
+            for q in lam_a:
+                assert lam_b[q] == pytest.approx(lam_a[q], rel=rtol_fit, abs=0.0), (name, q)
             assert set(ga.variables) == set(gb.variables)
             for v in ga.variables:
-                # the data exactly; the fitted state to the optimiser's tolerance: L-BFGS-B stops in
-                # flat directions of the marginal likelihood ~1e-4 apart across scipy/BLAS builds
-                # (log marginal likelihood equal to 1e-9), which moves the predictions by ~1e-7
                 data = v.startswith(("train_", "failed_")) or v in ("train_outputs", "on_backing")
                 want = np.asarray(ga.variables[v][...])
-                atol = 0.0 if data or not want.size else 1e-4 * np.abs(want).max()
-                np.testing.assert_allclose(gb.variables[v][...], want, rtol=1e-12 if data else 2e-3, atol=atol,
+                fitted = not (exact or data)
+                atol = 1e-4 * np.abs(want).max() if fitted and want.size else 0.0
+                np.testing.assert_allclose(gb.variables[v][...], want, rtol=2e-3 if fitted else 1e-12, atol=atol,
                                            err_msg=f"{name}/{v}")
     shipped, refit = Surrogate.load(a_path), Surrogate.load(str(b_path))
     pts = (np.logspace(-16.5, -12.5, 9), np.linspace(2e-3, 7e-3, 9), np.logspace(-0.8, 0.8, 9))
@@ -538,7 +558,7 @@ def _same_file(a_path, b_path):
         warnings.simplefilter("ignore")
         a, b = shipped.predict(*pts), refit.predict(*pts)
     for q in shipped.qoi_names:
-        np.testing.assert_allclose(b[q]["mean"], a[q]["mean"], rtol=1e-6)
+        np.testing.assert_allclose(b[q]["mean"], a[q]["mean"], rtol=1e-12 if exact else 2e-5, err_msg=q)
 
 
 def test_shipped_coarse_model_holds_the_shipped_data_and_refits_its_fraction():
@@ -610,7 +630,7 @@ def test_shipped_default_model_is_multifidelity_and_resaves_to_itself(tmp_path):
     assert model.kind == "gp-mf" and model.mesh_level_ == "default" and model.low_mesh_level_ == "coarse"
     resaved = tmp_path / "resaved.nc"
     model.save(str(resaved))
-    _same_file(DEFAULT_MODEL, resaved)
+    _same_file(DEFAULT_MODEL, resaved, exact=True)
 
 
 @pytest.mark.slow
