@@ -516,34 +516,39 @@ def _groups(name, ga, gb):
         yield from _groups(f"{name}/{g}", ga.groups[g], gb.groups[g])
 
 
+FITTED_METADATA = {"variance_scale": 2e-3, "log_marginal_likelihood": 1e-9}  # key: relative tolerance of a refit
+
+
 def _metadata_without_fitted(attrs: dict) -> tuple[dict, dict]:
-    """(the file attributes with the metadata's ``variance_scale`` taken out, that λ per QoI): λ is
-    fitted state (the leave-one-out amplitude of the fitted hyperparameters), the rest is settings."""
+    """(the file attributes with the fitted numbers taken out of the metadata, those numbers): the
+    leave-one-out amplitude λ and the log marginal likelihoods per QoI or branch are fitted state,
+    the rest is settings."""
     attrs = dict(attrs)
     if "metadata" not in attrs:
         return attrs, {}
     meta = json.loads(attrs["metadata"])
-    lam = meta.pop("variance_scale", {})
+    fitted = {key: meta.pop(key) for key in FITTED_METADATA if key in meta}
     attrs["metadata"] = meta
-    return attrs, lam
+    return attrs, fitted
 
 
 def _same_file(a_path, b_path, exact: bool = False):
     """b is the file a, to round-off (``exact``: a re-save) or, for a refit, with the fitted state to
     the optimiser's tolerance: L-BFGS-B stops in flat directions of the marginal likelihood ~1e-4
-    apart across scipy/BLAS builds (log marginal likelihood equal to 1e-9), which moves the
-    leave-one-out amplitude λ by up to ~4e-6 and the predicted means by up to ~3e-6 (the mean of a
+    apart across scipy/BLAS builds (log marginal likelihood equal to 1e-9: ~4e-11 measured), which
+    moves the leave-one-out amplitude λ by up to ~4e-6 and the predicted means by up to ~3e-6 (the mean of a
     log QoI, exp(m + s²/2), moves with λ; measured on session 33's host against the shipped files)."""
-    rtol_fit = 0.0 if exact else 2e-3
     with netCDF4.Dataset(a_path) as a, netCDF4.Dataset(b_path) as b:
         skip = {"created", "package_version"}
         for name, ga, gb in _groups("", a, b):
-            attrs_a, lam_a = _metadata_without_fitted({k: ga.getncattr(k) for k in ga.ncattrs() if k not in skip})
-            attrs_b, lam_b = _metadata_without_fitted({k: gb.getncattr(k) for k in gb.ncattrs() if k not in skip})
+            attrs_a, fit_a = _metadata_without_fitted({k: ga.getncattr(k) for k in ga.ncattrs() if k not in skip})
+            attrs_b, fit_b = _metadata_without_fitted({k: gb.getncattr(k) for k in gb.ncattrs() if k not in skip})
             assert attrs_a == attrs_b, name
-            assert set(lam_a) == set(lam_b), name
-            for q in lam_a:
-                assert lam_b[q] == pytest.approx(lam_a[q], rel=rtol_fit, abs=0.0), (name, q)
+            assert {k: set(v) for k, v in fit_a.items()} == {k: set(v) for k, v in fit_b.items()}, name
+            for key, values in fit_a.items():
+                rel = 0.0 if exact else FITTED_METADATA[key]
+                for q, value in values.items():
+                    assert fit_b[key][q] == pytest.approx(value, rel=rel, abs=0.0), (name, key, q)
             assert set(ga.variables) == set(gb.variables)
             for v in ga.variables:
                 data = v.startswith(("train_", "failed_")) or v in ("train_outputs", "on_backing")
