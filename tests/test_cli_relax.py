@@ -82,9 +82,11 @@ def test_help_lists_every_registered_subcommand():
     names = [importlib.import_module(f"porosurrogate.commands.{m}").NAME for m in cli.COMMANDS]
     assert sorted(listed) == sorted(names)
     assert len(set(listed)) == len(listed)
+    assert "%%" not in out.stdout  # a percent sign escaped twice shows as "%%"
     for name in names:  # each one's own help works too
         sub = run_cli(name, "--help")
         assert sub.returncode == 0 and f"usage: porosurrogate {name}" in sub.stdout, (name, sub.stderr[-500:])
+        assert "%%" not in sub.stdout, name
 
 
 def test_an_import_error_in_a_command_module_is_not_hidden(monkeypatch):

@@ -9,7 +9,7 @@ from .common import report, write_json
 from .relax import add_relaxation_arguments, material_from_args
 
 NAME = "relax-sweep"
-HELP = "relaxation tests over a log-spaced permeability range; time to 90%% relaxation vs kappa (paper Fig. 4)"
+HELP = "relaxation tests over a log-spaced permeability range; time to 90 % relaxation vs kappa (paper Fig. 4)"
 
 
 def add_arguments(p):
