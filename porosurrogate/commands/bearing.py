@@ -29,7 +29,7 @@ def add_arguments(p):
     p.add_argument("--kappa", type=float, required=True, help="intrinsic permeability [m^2]")
     add_geometry_arguments(p)
     p.add_argument("--vtu", metavar="PATH", help="write the fields (u, p, J, von Mises, gap, film pressure) as VTU")
-    add_common_output(p)
+    add_common_output(p, plot="centre-plane p and von Mises stress near the contact, backing-surface p and solid stress")
 
 
 def material_and_geometry(kappa, args, width):

@@ -60,10 +60,11 @@ def write_json(path: str, data: dict) -> None:
     atomic_write(path, w)
 
 
-def add_common_output(parser, plot=True):
+def add_common_output(parser, plot: str | None = None):
+    """--json, --quiet and, where ``plot`` says what the figure shows, --plot PATH."""
     parser.add_argument("--json", metavar="PATH", help="write the result as JSON (SI units); '-' for standard output")
     if plot:
-        parser.add_argument("--plot", metavar="PATH", help="write a PNG figure")
+        parser.add_argument("--plot", metavar="PATH", help=f"write a PNG figure: {plot}")
     parser.add_argument("--quiet", action="store_true", help="no progress bars or summary")
 
 

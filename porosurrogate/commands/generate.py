@@ -77,7 +77,7 @@ def add_arguments(p):
     p.add_argument("--out", required=True, metavar="FILE.nc", help="the dataset to write (netCDF4)")
     add_param_option(p)
     add_solver_option(p)
-    add_common_output(p, plot=False)
+    add_common_output(p)
 
 
 def _design(args):

@@ -14,9 +14,9 @@ NAME = "query"
 HELP = "answer from the Gaussian-process surrogate: loads, load fractions, peak pressure with 95 % intervals"
 
 
-def add_model_option(p):
+def add_model_option(p, what: str = "surrogate file (train-gp)"):
     p.add_argument("--model", metavar="MODEL.nc",
-                   help="surrogate file (train-gp); default: the shipped model (coarse mesh)")
+                   help=f"{what}; default: the shipped multi-fidelity surrogate, calibrated to the default mesh")
 
 
 def add_arguments(p):

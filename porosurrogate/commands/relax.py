@@ -27,7 +27,8 @@ def add_relaxation_arguments(p, sweep: bool = False):
     p.add_argument("--mesh", choices=["coarse", "default", "fine"], default="default", help="mesh level")
     add_param_option(p)
     add_solver_option(p)
-    add_common_output(p)
+    add_common_output(p, plot="settlement and bottom pressure against time per kappa (paper Fig. 4)" if sweep
+                      else "pressure, solid stress and settlement against time (paper Fig. 3)")
 
 
 def material_from_args(args, **extra):

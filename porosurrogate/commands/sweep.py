@@ -19,7 +19,7 @@ def add_arguments(p):
     p.add_argument("--kappa-max", type=float, default=1e-13, help="largest permeability [m^2] (default 1e-13)")
     p.add_argument("--n", type=int, default=7, help="number of log-spaced permeabilities (default 7)")
     add_geometry_arguments(p, sweep=True)
-    add_common_output(p)
+    add_common_output(p, plot="loads against kappa (paper Fig. 5) and fluid/solid ratio against kappa per width (Fig. 7d)")
 
 
 def parse_widths(text: str) -> list[float]:

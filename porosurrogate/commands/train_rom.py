@@ -34,7 +34,7 @@ def add_arguments(p):
                    help="with --clusters: training samples (and modes per block) of each local model (default 48)")
     p.add_argument("--workers", type=int, default=1, help="with --clusters: local models trained in parallel")
     p.add_argument("--out", required=True, metavar="ROM.nc", help="reduced model file to write (netCDF)")
-    add_common_output(p)
+    add_common_output(p, plot="normalised singular values of the u and p snapshots, truncation marked")
 
 
 def run(args) -> int:

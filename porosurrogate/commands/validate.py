@@ -15,7 +15,7 @@ HELP = "errors and 95 % coverage of a surrogate or reduced model on a test datas
 
 
 def add_arguments(p):
-    add_model_option(p)
+    add_model_option(p, "surrogate (train-gp) or reduced model (train-rom) file")
     p.add_argument("--dataset", required=True, metavar="TEST.nc", help="campaign dataset with the FOM answers")
     p.add_argument("--plot", metavar="PATH", help="write a parity plot (PNG): FOM against model, 95 %% bars")
     p.add_argument("--fom", action="store_true",
