@@ -492,6 +492,53 @@ def test_query_does_not_import_the_fem_stack():
         assert heavy not in out, heavy
 
 
+def _first_samples(path, n, out):
+    """The first ``n`` samples of a shipped campaign, QoIs only, written to ``out`` (a small training set)."""
+    from porosurrogate.snapshots.store import open_dataset
+
+    ds = open_dataset(path)
+    keep = [v for v in ds.data_vars if "sample" in ds[v].dims and ds[v].dims == ("sample",)]
+    ds[keep].isel(sample=slice(0, n)).to_netcdf(out)
+    return str(out)
+
+
+def test_train_gp_cli_writes_the_fit_of_its_datasets(tmp_path, capsys):
+    """``train-gp`` on 40 coarse samples, and with ``--high-fidelity`` on 16 default ones, writes the
+    model that the Python API fits from the same data and settings (predictions to 1e-12; one feature
+    set, no restarts, to keep it short), with its JSON summary;
+    bad options are one line and exit 2."""
+    from porosurrogate.snapshots.store import open_dataset
+    from porosurrogate.surrogate import MultiFidelitySurrogate
+
+    low = _first_samples(TRAIN, 40, tmp_path / "low.nc")
+    high = _first_samples(TRAIN_DEFAULT, 16, tmp_path / "high.nc")
+    k, w, s = [1e-15, 3e-14], [3.5e-3, 6e-3], [1.0, 4.0]
+    for extra, name, make in (
+            ([], "gp", lambda: Surrogate(features="mobility", restarts=0).fit(open_dataset(low))),
+            (["--high-fidelity", high], "gp-mf", lambda: MultiFidelitySurrogate(features="mobility", restarts=0)
+             .fit(open_dataset(low), open_dataset(high)))):
+        out = tmp_path / f"{name}.nc"
+        assert main(["train-gp", "--dataset", low, *extra, "--features", "mobility", "--restarts", "0",
+                     "--out", str(out), "--quiet", "--json", "-"]) == 0
+        summary = json.loads(capsys.readouterr().out)
+        ref = make()
+        assert summary["model"] == name and summary["n_train"] == ref.n_train
+        assert summary["mesh_level"] == ("default" if extra else "coarse")
+        assert ("rho" in summary) == bool(extra)
+        a, b = Surrogate.load(str(out)).predict(k, w, s, warn=False), ref.predict(k, w, s, warn=False)
+        for q in a:
+            for key in ("mean", "lower95", "upper95"):
+                np.testing.assert_allclose(a[q][key], b[q][key], rtol=1e-12, err_msg=f"{name} {q} {key}")
+    for argv, msg in ((["--dataset", low, "--out", str(tmp_path / "m.h5")], "must end in .nc"),
+                      (["--dataset", low, "--out", str(tmp_path / "m.nc"), "--restarts", "-1"],
+                       "--restarts -1 is out of range"),
+                      (["--dataset", low, high, "--out", str(tmp_path / "m.nc")], "differ in mesh_level")):
+        assert main(["train-gp", *argv, "--quiet"]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and msg in err[0], err
+    assert not (tmp_path / "m.nc").exists()
+
+
 def test_map_cli(tmp_path, capsys):
     png, nc = tmp_path / "map.png", tmp_path / "map.nc"
     assert main(["map", "--x", "kappa", "--y", "speed", "--width", "4e-3", "--resolution", "30",
