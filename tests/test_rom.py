@@ -363,6 +363,28 @@ def test_rom_and_validate_commands_on_training_samples(rom, train_ds, few, tmp_p
         assert rep[key] > 0, key
 
 
+@pytest.mark.slow
+def test_validate_fom_resolves_the_full_model_cold_and_seeded(rom, train_ds, few, tmp_path, capsys):
+    """``validate --fom`` at one training sample (a cold coarse start-up: 30-65 s, hence slow): the
+    full model solved cold and from the nearest training state, both converging; the seeded solve,
+    which starts at (nearly) its own root, is the faster; the speed-ups are the medians' ratios."""
+    import json
+
+    from porosurrogate.cli import main
+
+    path = str(tmp_path / "rom.nc")
+    rom.save(path)
+    subset = tmp_path / "one.nc"
+    train_ds.isel(sample=[int(few[1])]).to_netcdf(subset, engine="netcdf4")
+    assert main(["validate", "--model", path, "--dataset", str(subset), "--fom", "--json", "-", "--quiet"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["fom_failures"] == [] and len(rep["fom_cold_times"]) == len(rep["fom_seeded_times"]) == 1
+    assert 0 < rep["fom_seeded_time"] < rep["fom_cold_time"]
+    assert rep["speedup_cold"] == pytest.approx(rep["fom_cold_time"] / rep["online_time"])
+    assert rep["speedup_seeded"] == pytest.approx(rep["fom_seeded_time"] / rep["online_time"])
+    assert rep["fom_seed"] in ("training dataset state", "training state reconstructed from the basis")
+
+
 def test_train_rom_command_writes_model_and_figure(train_ds, few, tmp_path, capsys):
     """`train-rom` on a five-sample dataset without hyper-reduction: the model file loads, the
     singular-value figure is written, and the JSON states the sizes asked for."""

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import os
 import time
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -94,19 +96,14 @@ def fom_resolve(model, ds, indices, online) -> dict:
     and from the nearest training sample's state (reconstructed from the basis exactly: the
     training states lie in its span up to the POD tolerance)."""
     from ..fom.bearing import solve_bearing
-    from ..params import BearingGeometry
-
-    import os
-
     from ..fom.newton import ConvergenceError
+    from ..params import BearingGeometry
+    from ..snapshots.store import open_dataset
+    from .basis import states_from_dataset
 
     cold, seeded, failed = [], [], []
-    train = None
     src = model.meta.get("dataset", "")
-    if isinstance(src, str) and os.path.isfile(src):
-        from ..snapshots.store import open_dataset
-
-        train = open_dataset(src)
+    train = open_dataset(src) if isinstance(src, str) and os.path.isfile(src) else None
     for i in indices:
         k, w, om = (float(ds[c].values[i]) for c in ("kappa", "width", "speed"))
         mat = model.material.replace(kappa=k)
@@ -122,14 +119,10 @@ def fom_resolve(model, ds, indices, online) -> dict:
         m = model.answering_model(k, w, om)
         j = m.nearest(k, w, om)
         if train is not None:  # the nearest training sample's stored state
-            from .basis import states_from_dataset
-
             pos = int(np.flatnonzero(np.asarray(train["sample"].values) == m.arrays["train_sample"][j])[0])
             x0 = states_from_dataset(train, [pos], model.length, model.stress)[:, 0]
         else:  # its reconstruction from the basis
             x0 = m.V @ m.arrays["train_q"][j]
-        from types import SimpleNamespace
-
         init = SimpleNamespace(x=x0, kappa=float(m.arrays["train_kappa"][j]))
         t0 = time.perf_counter()
         try:
