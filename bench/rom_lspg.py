@@ -1,11 +1,16 @@
 """Experiment: least-squares Petrov-Galerkin (LSPG) against Galerkin, without hyper-reduction,
 on the full model's assembled residual: Gauss-Newton min ||r_free(V q)||_2 from the same start.
 
-    python bench/rom_lspg.py --rom ROM.nc --test TEST.nc [--points 0,5,10] [--rows euclid|jacobi]
+    python bench/rom_lspg.py --rom ROM.nc --test TEST.nc [--points 0,5,10] [--rows euclid|jacobi|energy]
 
 ``--rows jacobi``: minimise ||D r_free(V q)|| with D = |diag K(V q0)|^(-1/2) at the start (the
 displacement rows, nodal forces, and the pressure rows, fluxes, put on the scale of their own
 stiffness instead of the Euclidean sum of both).
+``--rows energy``: minimise the dual norm r^T M^-1 r, M = blockdiag(sym K_uu, sym K_pp) of the
+tangent at the start with the u-p coupling blocks dropped (each block's sign taken so that its
+diagonal is positive): the residual measured in the norm dual to the elastic and the
+Darcy/film energy of each field, the minimum-residual test space of convection-diffusion
+problems (Gauss-Newton on the normal equations).
 
 (Not in the package: it needs the full model per point; it measures whether the Galerkin
 error above the projection floor is a property of the Galerkin test space.)
@@ -17,6 +22,7 @@ import argparse
 
 import numpy as np
 
+from porosurrogate.fom.newton import ConvergenceError
 from porosurrogate.rom import load_rom
 from porosurrogate.rom.basis import states_from_dataset
 from porosurrogate.snapshots.store import open_dataset
@@ -24,20 +30,45 @@ from porosurrogate.snapshots.store import open_dataset
 NAMES = ("fluid_load_bs", "solid_load_bs", "fluid_load_ls", "solid_load_ls", "total_load", "peak_pressure")
 
 
-def lspg(fm, V, q0, iters=30, tol=1e-10, rows="euclid"):
+def energy_norm(K, is_u):
+    """(solve, norm): M^-1 and r -> sqrt(r^T M^-1 r) for M = blockdiag(±sym K_uu, ±sym K_pp)."""
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import splu
+
+    C = sp.coo_matrix(K)
+    same = is_u[C.row] == is_u[C.col]
+    B = sp.csr_matrix((C.data[same], (C.row[same], C.col[same])), shape=K.shape)
+    B = 0.5 * (B + B.T)
+    d = B.diagonal()
+    sign = np.where(is_u, np.sign(np.median(d[is_u])), np.sign(np.median(d[~is_u])))
+    M = sp.diags(sign) @ B
+    lu = splu(M.tocsc())
+    return lu.solve, lambda r: float(np.sqrt(max(r @ lu.solve(r), 0.0)))
+
+
+def lspg(fm, V, q0, iters=30, tol=1e-10, rows="euclid", n_u=None):
     free = fm.problem.free
     Vf = V[free]
     q = q0.copy()
     r, K = fm.problem.evaluate(V @ q)
-    D = np.ones(free.size) if rows == "euclid" else 1.0 / np.sqrt(np.abs(K.diagonal()))
-    f = np.linalg.norm(D * r[free])
+    D = np.ones(free.size) if rows != "jacobi" else 1.0 / np.sqrt(np.abs(K.diagonal()))
+    if rows == "energy":
+        solve, norm = energy_norm(K, free < n_u)
+    else:
+        norm = lambda v: np.linalg.norm(D * v)
+    f = norm(r[free])
     for _ in range(iters):
-        JV = D[:, None] * (K @ Vf)
-        dq = np.linalg.lstsq(JV, -D * r[free], rcond=None)[0]
+        if rows == "energy":
+            JV = K @ Vf
+            W = solve(JV)
+            dq = np.linalg.lstsq(JV.T @ W, -W.T @ r[free], rcond=None)[0]
+        else:
+            JV = D[:, None] * (K @ Vf)
+            dq = np.linalg.lstsq(JV, -D * r[free], rcond=None)[0]
         step = 1.0
         for _ in range(12):
             rn, Kn = fm.problem.evaluate(V @ (q + step * dq))
-            fn = np.linalg.norm(D * rn[free])
+            fn = norm(rn[free])
             if fn < f:
                 break
             step *= 0.5
@@ -54,7 +85,7 @@ def main():
     ap.add_argument("--rom", required=True)
     ap.add_argument("--test", required=True)
     ap.add_argument("--points", default="0,5,10,15,20,25")
-    ap.add_argument("--rows", choices=("euclid", "jacobi"), default="euclid")
+    ap.add_argument("--rows", choices=("euclid", "jacobi", "energy"), default="euclid")
     a = ap.parse_args()
     rom = load_rom(a.rom)
     te = open_dataset(a.test)
@@ -70,10 +101,10 @@ def main():
         try:
             g = rom.solve(k, w, om)
             qg = g.q
-        except Exception:
+        except ConvergenceError:
             qg = None
         q0 = rom.arrays["train_q"][rom.nearest(k, w, om)]
-        ql, fl = lspg(fm, rom.V, q0 if qg is None else qg, rows=a.rows)
+        ql, _ = lspg(fm, rom.V, q0 if qg is None else qg, rows=a.rows, n_u=nu)
         out = [f"{i} k={k:.2e} w={w * 1e3:.2f} om={om:.2f} floor_p={floor_p:.4f}"]
         for lab, q in (("galerkin", qg), ("lspg", ql)):
             if q is None:
