@@ -1,5 +1,7 @@
 """Experiment: least-squares Petrov-Galerkin (LSPG) against Galerkin, without hyper-reduction,
 on the full model's assembled residual: Gauss-Newton min ||r_free(V q)||_2 from the same start.
+Prints per test point the relative L2 error of p, the largest relative error of the six main
+QoIs and each of them, and the full residual's norm, for the Galerkin solution and LSPG's.
 
     python bench/rom_lspg.py --rom ROM.nc --test TEST.nc [--points 0,5,10] [--rows euclid|jacobi|energy]
 
@@ -10,7 +12,9 @@ stiffness instead of the Euclidean sum of both).
 tangent at the start with the u-p coupling blocks dropped (each block's sign taken so that its
 diagonal is positive): the residual measured in the norm dual to the elastic and the
 Darcy/film energy of each field, the minimum-residual test space of convection-diffusion
-problems (Gauss-Newton on the normal equations).
+problems (Gauss-Newton on the normal equations).  ``--rows energy-nocontact``: the same with
+M from the tangent of the cells and the film alone (the penalty's stiffness left out of M, so
+that the contact band's rows are not weighted down by its inverse).
 
 (Not in the package: it needs the full model per point; it measures whether the Galerkin
 error above the projection floor is a property of the Galerkin test space.)
@@ -54,11 +58,14 @@ def lspg(fm, V, q0, iters=30, tol=1e-10, rows="euclid", n_u=None):
     D = np.ones(free.size) if rows != "jacobi" else 1.0 / np.sqrt(np.abs(K.diagonal()))
     if rows == "energy":
         solve, norm = energy_norm(K, free < n_u)
+    elif rows == "energy-nocontact":  # M from the cells' and the film's tangent: the contact rows not de-weighted
+        terms = {t.name: (None, None) for t in fm.problem.terms if t.name != "contact"}
+        solve, norm = energy_norm(fm.problem.evaluate(V @ q, sample=terms)[1], free < n_u)
     else:
         norm = lambda v: np.linalg.norm(D * v)
     f = norm(r[free])
     for _ in range(iters):
-        if rows == "energy":
+        if rows.startswith("energy"):
             JV = K @ Vf
             W = solve(JV)
             dq = np.linalg.lstsq(JV.T @ W, -W.T @ r[free], rcond=None)[0]
@@ -85,7 +92,7 @@ def main():
     ap.add_argument("--rom", required=True)
     ap.add_argument("--test", required=True)
     ap.add_argument("--points", default="0,5,10,15,20,25")
-    ap.add_argument("--rows", choices=("euclid", "jacobi", "energy"), default="euclid")
+    ap.add_argument("--rows", choices=("euclid", "jacobi", "energy", "energy-nocontact"), default="euclid")
     a = ap.parse_args()
     rom = load_rom(a.rom)
     te = open_dataset(a.test)
@@ -113,9 +120,10 @@ def main():
             xs = rom.V @ q
             ep = np.linalg.norm(xs[nu:] - x[nu:]) / np.linalg.norm(x[nu:])
             qq = compute_qoi(fm, xs)
-            e = max(abs(qq[n] - float(te[n].values[i])) / abs(float(te[n].values[i])) for n in NAMES)
+            rel = {n: abs(qq[n] - float(te[n].values[i])) / abs(float(te[n].values[i])) for n in NAMES}
             rr = np.linalg.norm(fm.problem.residual(xs)[fm.problem.free])
-            out.append(f"{lab}: p {ep:.4f} maxQoI {e:.4f} |r| {rr:.2e}")
+            out.append(f"{lab}: p {ep:.4f} maxQoI {max(rel.values()):.4f} |r| {rr:.2e} ("
+                       + ", ".join(f"{n} {v:.4f}" for n, v in rel.items()) + ")")
         print("  ".join(out), flush=True)
 
 
