@@ -3,13 +3,15 @@
 Each command module defines ``NAME``, ``HELP``, ``add_arguments(parser)`` and
 ``run(args) -> int``.  A ``ParameterError`` becomes a one-line message on
 standard error and exit status 2; a solver failure (``ConvergenceError``, which
-names the step that diverged) is printed on standard error with exit status 1.
+names the step that diverged) is printed on standard error with exit status 1; a closed
+standard output (``porosurrogate query ... | head``) ends the command quietly, status 141.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
 from .fom.newton import ConvergenceError
@@ -17,6 +19,7 @@ from .params import ParameterError
 
 COMMANDS = ["query", "map", "train_gp", "validate", "relax", "relax_sweep", "bearing", "sweep", "generate", "dataset",
             "train_rom", "rom"]
+BROKEN_PIPE = 141  # 128 + SIGPIPE: the status a shell reports for a tool stopped by a closed pipe
 
 
 def _modules():
@@ -53,6 +56,9 @@ def main(argv=None) -> int:
     except ConvergenceError as exc:
         print(f"porosurrogate {args.command}: solver failed: {exc}", file=sys.stderr)
         return 1
+    except BrokenPipeError:  # the reader of standard output went away (``... | head``): stop quietly
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # the exit's flush would raise again
+        return BROKEN_PIPE
 
 
 if __name__ == "__main__":

@@ -89,6 +89,16 @@ def test_help_lists_every_registered_subcommand():
         assert "%%" not in sub.stdout, name
 
 
+def test_a_closed_standard_output_ends_quietly():
+    """``porosurrogate query ... | head -1``: when the reader closes the pipe, no traceback, status 141."""
+    proc = subprocess.Popen([sys.executable, "-m", "porosurrogate.cli", "query", "--kappa", "1e-15", "--width",
+                             "3.5e-3", "--speed", "1"], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc.stdout.close()  # before the table is written
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=120) == 141, err
+    assert "Traceback" not in err and "Broken pipe" not in err, err
+
+
 def test_an_import_error_in_a_command_module_is_not_hidden(monkeypatch):
     """A command module that fails to import (a missing dependency, a bug) stops the CLI with
     that error instead of silently dropping the subcommand."""
