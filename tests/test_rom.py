@@ -363,6 +363,24 @@ def test_rom_and_validate_commands_on_training_samples(rom, train_ds, few, tmp_p
         assert rep[key] > 0, key
 
 
+def test_validate_refuses_a_dataset_without_fields_or_of_another_mesh(rom, train_ds, few, tmp_path, capsys):
+    """The reduced model's field errors need u and p of the test set's own mesh level: a dataset
+    without fields, or of another level, is one line and exit 2."""
+    from porosurrogate.cli import main
+
+    path = str(tmp_path / "rom.nc")
+    rom.save(path)
+    one = train_ds.isel(sample=[int(few[0])])
+    other = one.copy()
+    other.attrs["mesh_level"] = "default"
+    cases = ((one.drop_vars(["u", "p"]), "has no fields"), (other, "the dataset's mesh level is 'default'"))
+    for i, (ds, msg) in enumerate(cases):
+        ds.to_netcdf(tmp_path / f"bad{i}.nc", engine="netcdf4")
+        assert main(["validate", "--model", path, "--dataset", str(tmp_path / f"bad{i}.nc"), "--quiet"]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and msg in err[0], err
+
+
 @pytest.mark.slow
 def test_validate_fom_resolves_the_full_model_cold_and_seeded(rom, train_ds, few, tmp_path, capsys):
     """``validate --fom`` at one training sample (a cold coarse start-up: 30-65 s, hence slow): the
