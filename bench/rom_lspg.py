@@ -34,10 +34,11 @@ from porosurrogate.snapshots.store import open_dataset
 NAMES = ("fluid_load_bs", "solid_load_bs", "fluid_load_ls", "solid_load_ls", "total_load", "peak_pressure")
 
 
-def energy_norm(K, is_u):
-    """(solve, norm): M^-1 and r -> sqrt(r^T M^-1 r) for M = blockdiag(±sym K_uu, ±sym K_pp)."""
+def energy_inverse(K, is_u):
+    """b -> M^-1 b for M = blockdiag(±sym K_uu, ±sym K_pp), factorised by the full model's direct solver."""
     import scipy.sparse as sp
-    from scipy.sparse.linalg import splu
+
+    from porosurrogate.fom.linsolve import make_solver
 
     C = sp.coo_matrix(K)
     same = is_u[C.row] == is_u[C.col]
@@ -45,33 +46,39 @@ def energy_norm(K, is_u):
     B = 0.5 * (B + B.T)
     d = B.diagonal()
     sign = np.where(is_u, np.sign(np.median(d[is_u])), np.sign(np.median(d[~is_u])))
-    M = sp.diags(sign) @ B
-    lu = splu(M.tocsc())
-    return lu.solve, lambda r: float(np.sqrt(max(r @ lu.solve(r), 0.0)))
+    solver = make_solver()
+    solver.factorize(sp.csr_matrix(sp.diags(sign) @ B))
+    return solver.solve
 
 
-def lspg(fm, V, q0, iters=30, tol=1e-10, rows="euclid", n_u=None):
+def row_norm(rows, fm, x, K, is_u):
+    """(norm, step) for ``--rows``: the norm of the free residual that LSPG minimises, and the
+    Gauss-Newton step dq(JV, r) that minimises it to first order (JV = K V on the free rows)."""
+    if rows in ("euclid", "jacobi"):
+        D = np.ones(K.shape[0]) if rows == "euclid" else 1.0 / np.sqrt(np.abs(K.diagonal()))
+        return (lambda r: np.linalg.norm(D * r),
+                lambda JV, r: np.linalg.lstsq(D[:, None] * JV, -D * r, rcond=None)[0])
+    if rows == "energy-nocontact":  # M from the cells' and the film's tangent: the contact rows not de-weighted
+        K = fm.problem.evaluate(x, sample={t.name: (None, None) for t in fm.problem.terms if t.name != "contact"})[1]
+    solve = energy_inverse(K, is_u)
+
+    def step(JV, r):
+        W = solve(JV)
+        return np.linalg.lstsq(JV.T @ W, -W.T @ r, rcond=None)[0]
+
+    return lambda r: float(np.sqrt(max(r @ solve(r), 0.0))), step
+
+
+def lspg(fm, V, q0, n_u, iters=30, tol=1e-10, rows="euclid"):
     free = fm.problem.free
     Vf = V[free]
     q = q0.copy()
-    r, K = fm.problem.evaluate(V @ q)
-    D = np.ones(free.size) if rows != "jacobi" else 1.0 / np.sqrt(np.abs(K.diagonal()))
-    if rows == "energy":
-        solve, norm = energy_norm(K, free < n_u)
-    elif rows == "energy-nocontact":  # M from the cells' and the film's tangent: the contact rows not de-weighted
-        terms = {t.name: (None, None) for t in fm.problem.terms if t.name != "contact"}
-        solve, norm = energy_norm(fm.problem.evaluate(V @ q, sample=terms)[1], free < n_u)
-    else:
-        norm = lambda v: np.linalg.norm(D * v)
+    x0 = V @ q
+    r, K = fm.problem.evaluate(x0)
+    norm, gauss_newton = row_norm(rows, fm, x0, K, free < n_u)
     f = norm(r[free])
     for _ in range(iters):
-        if rows.startswith("energy"):
-            JV = K @ Vf
-            W = solve(JV)
-            dq = np.linalg.lstsq(JV.T @ W, -W.T @ r[free], rcond=None)[0]
-        else:
-            JV = D[:, None] * (K @ Vf)
-            dq = np.linalg.lstsq(JV, -D * r[free], rcond=None)[0]
+        dq = gauss_newton(K @ Vf, r[free])
         step = 1.0
         for _ in range(12):
             rn, Kn = fm.problem.evaluate(V @ (q + step * dq))
@@ -111,7 +118,7 @@ def main():
         except ConvergenceError:
             qg = None
         q0 = rom.arrays["train_q"][rom.nearest(k, w, om)]
-        ql, _ = lspg(fm, rom.V, q0 if qg is None else qg, rows=a.rows, n_u=nu)
+        ql, _ = lspg(fm, rom.V, q0 if qg is None else qg, nu, rows=a.rows)
         out = [f"{i} k={k:.2e} w={w * 1e3:.2f} om={om:.2f} floor_p={floor_p:.4f}"]
         for lab, q in (("galerkin", qg), ("lspg", ql)):
             if q is None:
