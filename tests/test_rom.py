@@ -36,6 +36,14 @@ def rom(train_ds, few):
                      ecsw_tol=1e-3)
 
 
+@pytest.fixture(scope="module")
+def rom_file(rom, tmp_path_factory):
+    """The ``rom`` fixture saved once, for the commands' tests (which only read it)."""
+    path = str(tmp_path_factory.mktemp("rom") / "rom.nc")
+    rom.save(path)
+    return path
+
+
 def _full_model(rom, kappa, width, speed):
     return rom.full_model(width, speed, kappa)
 
@@ -331,19 +339,17 @@ def test_cli_errors_are_one_line_exit_2(tmp_path):
     assert not (tmp_path / "r.nc").exists()
 
 
-def test_rom_and_validate_commands_on_training_samples(rom, train_ds, few, tmp_path, capsys):
+def test_rom_and_validate_commands_on_training_samples(rom_file, train_ds, few, tmp_path, capsys):
     """`rom` and `validate --model ROM.nc` end to end: at samples the basis was built from, the
     reduced answers are the dataset's, and the report has the reduced model's keys."""
     import json
 
     from porosurrogate.cli import main
 
-    path = str(tmp_path / "rom.nc")
-    rom.save(path)
     i = int(few[1])
     k, w, s = (float(train_ds[p].values[i]) for p in ("kappa", "width", "speed"))
     vtu = tmp_path / "r.vtu"
-    assert main(["rom", "--model", path, "--kappa", repr(k), "--width", repr(w), "--speed", repr(s),
+    assert main(["rom", "--model", rom_file, "--kappa", repr(k), "--width", repr(w), "--speed", repr(s),
                  "--json", "-", "--quiet", "--check", "--vtu", str(vtu)]) == 0
     out = json.loads(capsys.readouterr().out)
     for key in ("online_time", "reduced_dimension", "sampled_elements", "error_indicator", "full_residual"):
@@ -355,7 +361,7 @@ def test_rom_and_validate_commands_on_training_samples(rom, train_ds, few, tmp_p
     assert out["total_load"] == pytest.approx(float(train_ds["total_load"].values[i]), rel=1e-3)
     subset = tmp_path / "subset.nc"
     train_ds.isel(sample=few[:3]).to_netcdf(subset, engine="netcdf4")
-    assert main(["validate", "--model", path, "--dataset", str(subset), "--json", "-", "--quiet"]) == 0
+    assert main(["validate", "--model", rom_file, "--dataset", str(subset), "--json", "-", "--quiet"]) == 0
     rep = json.loads(capsys.readouterr().out)
     assert rep["model"] == "rom" and rep["n_test"] == 3
     assert rep["qoi"]["total_load"]["max_rel_error"] < 1e-2
@@ -363,26 +369,24 @@ def test_rom_and_validate_commands_on_training_samples(rom, train_ds, few, tmp_p
         assert rep[key] > 0, key
 
 
-def test_validate_refuses_a_dataset_without_fields_or_of_another_mesh(rom, train_ds, few, tmp_path, capsys):
+def test_validate_refuses_a_dataset_without_fields_or_of_another_mesh(rom_file, train_ds, few, tmp_path, capsys):
     """The reduced model's field errors need u and p of the test set's own mesh level: a dataset
     without fields, or of another level, is one line and exit 2."""
     from porosurrogate.cli import main
 
-    path = str(tmp_path / "rom.nc")
-    rom.save(path)
     one = train_ds.isel(sample=[int(few[0])])
     other = one.copy()
     other.attrs["mesh_level"] = "default"
     cases = ((one.drop_vars(["u", "p"]), "has no fields"), (other, "the dataset's mesh level is 'default'"))
     for i, (ds, msg) in enumerate(cases):
         ds.to_netcdf(tmp_path / f"bad{i}.nc", engine="netcdf4")
-        assert main(["validate", "--model", path, "--dataset", str(tmp_path / f"bad{i}.nc"), "--quiet"]) == 2
+        assert main(["validate", "--model", rom_file, "--dataset", str(tmp_path / f"bad{i}.nc"), "--quiet"]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and msg in err[0], err
 
 
 @pytest.mark.slow
-def test_validate_fom_resolves_the_full_model_cold_and_seeded(rom, train_ds, few, tmp_path, capsys):
+def test_validate_fom_resolves_the_full_model_cold_and_seeded(rom_file, train_ds, few, tmp_path, capsys):
     """``validate --fom`` at one training sample (a cold coarse start-up: 30-65 s, hence slow): the
     full model solved cold and from the nearest training state, both converging; the seeded solve,
     which starts at (nearly) its own root, is the faster; the speed-ups are the medians' ratios."""
@@ -390,11 +394,9 @@ def test_validate_fom_resolves_the_full_model_cold_and_seeded(rom, train_ds, few
 
     from porosurrogate.cli import main
 
-    path = str(tmp_path / "rom.nc")
-    rom.save(path)
     subset = tmp_path / "one.nc"
     train_ds.isel(sample=[int(few[1])]).to_netcdf(subset, engine="netcdf4")
-    assert main(["validate", "--model", path, "--dataset", str(subset), "--fom", "--json", "-", "--quiet"]) == 0
+    assert main(["validate", "--model", rom_file, "--dataset", str(subset), "--fom", "--json", "-", "--quiet"]) == 0
     rep = json.loads(capsys.readouterr().out)
     assert rep["fom_failures"] == [] and len(rep["fom_cold_times"]) == len(rep["fom_seeded_times"]) == 1
     assert 0 < rep["fom_seeded_time"] < rep["fom_cold_time"]

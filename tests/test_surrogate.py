@@ -497,7 +497,7 @@ def _first_samples(path, n, out):
     from porosurrogate.snapshots.store import open_dataset
 
     ds = open_dataset(path)
-    keep = [v for v in ds.data_vars if "sample" in ds[v].dims and ds[v].dims == ("sample",)]
+    keep = [v for v in ds.data_vars if ds[v].dims == ("sample",)]
     ds[keep].isel(sample=slice(0, n)).to_netcdf(out)
     return str(out)
 
