@@ -83,7 +83,7 @@ def _row(level, dofs, kind, f, nb, peak):
 
 def richardson(h, q):
     """q(h) = q0 + C h^p through the three finest points (h descending): (q0, p)."""
-    (h1, q1), (h2, q2), (h3, q3) = sorted(zip(h, q), reverse=True)[-3:]
+    (h1, q1), (h2, q2), (h3, q3) = sorted(zip(h, q, strict=True), reverse=True)[-3:]
     d12, d23 = q1 - q2, q2 - q3
     if d12 == 0 or d23 == 0 or d12 * d23 < 0:
         return q3, float("nan")

@@ -162,7 +162,7 @@ def main(argv=None):
         ui = np.arange(te_idx.size) if not a.unreduced_points else np.linspace(
             0, te_idx.size - 1, a.unreduced_points).round().astype(int)
         sols_u = [None] * te_idx.size
-        for j, so in zip(ui, solve_all(rom_u, test, te_idx[ui], "ROM (no hyper)")):
+        for j, so in zip(ui, solve_all(rom_u, test, te_idx[ui], "ROM (no hyper)"), strict=True):
             sols_u[j] = so
         eu_ = qoi_errors(sols_u, test, te_idx)
         fu_ = fields_of(sols_u, rom_u, test, te_idx)

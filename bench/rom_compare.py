@@ -42,7 +42,7 @@ def main(argv=None) -> int:
     print(f"online time on the {int(both.sum())} of {idx.size} test points of {a.test} that every model solves")
     print("| model | cells | median online [s] | ratio to the first | median per-point ratio | failures |")
     print("|---|---|---|---|---|---|")
-    for j, (path, m) in enumerate(zip(a.rom, models)):
+    for j, (path, m) in enumerate(zip(a.rom, models, strict=True)):
         t = times[both, j]
         print(f"| {path} | {m.sampled_elements['cells']} | {np.median(t):.3f} | "
               f"{np.median(t) / np.median(times[both, 0]):.2f} | {np.median(t / times[both, 0]):.2f} | "

@@ -42,7 +42,7 @@ def plot_relaxation(result, path: str) -> None:
 def plot_relaxation_sweep(sweep, path: str) -> None:
     """Paper Fig. 4: settlement (a) and bottom pressure (b) against time for each permeability."""
     fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4))
-    for k, r in zip(sweep.kappas, sweep.results):
+    for k, r in zip(sweep.kappas, sweep.results, strict=True):
         t = r.history["time"][1:]
         a.semilogx(t, r.history["top_displacement"][1:] * 1e6, label=f"{k:.0e}")
         b.semilogx(t, r.history["bottom_pressure"][1:] / 1e3)
@@ -143,7 +143,7 @@ def plot_parity(dataset, indices, pred: dict, report: dict, path: str) -> None:
     ncol = 4
     nrow = -(-len(names) // ncol)
     fig, axes = plt.subplots(nrow, ncol, figsize=(3.1 * ncol, 2.9 * nrow), squeeze=False)
-    for ax, q in zip(axes.ravel(), names):
+    for ax, q in zip(axes.ravel(), names, strict=True):
         y = np.asarray(dataset[q].values, float)[indices]
         p = pred[q]
         m = np.asarray(p["mean"], float)

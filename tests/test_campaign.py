@@ -5,6 +5,7 @@ a cube of the bearing material), so every test runs real Newton iterations in se
 Where seeding matters (executors, resume, cold retry) it is ``seed_path_model.SeedPathModel``:
 the cube plus a memory of the chain's seeds, so that a wrong seed changes a QoI at order one."""
 
+from itertools import pairwise
 import os
 import signal
 import subprocess
@@ -310,7 +311,7 @@ def test_failed_seeded_solve_is_retried_cold_and_retry_failed(serial, tmp_path):
         return design.kappa[seed] > 100.0 * design.kappa[i]
 
     seeds, status = _expected_seeds(design, 3, far)
-    retried = np.array([i for ch in chains(design, 3) for s, i in zip(ch, ch[1:]) if far(s, i)])
+    retried = np.array([i for ch in chains(design, 3) for s, i in pairwise(ch) if far(s, i)])
     assert retried.size == 3 and (seeds >= 0).sum() == 3  # some seeded solves fail, some do not
     run_cold = str(tmp_path / "cold")
     rep = campaign.run_campaign(design, model, run_cold, executor="serial", chain_length=3, progress=False,
@@ -417,7 +418,7 @@ def test_scheduler_address_and_csv_design_from_the_cli(serial, tmp_path):
     design, _, ref = serial
     csv = tmp_path / "points.csv"
     csv.write_text("kappa,width,speed\n" + "".join(f"{float(k)!r},{float(w)!r},{float(s)!r}\n" for k, w, s in
-                                                  zip(design.kappa, design.width, design.speed)))
+                                                  zip(design.kappa, design.width, design.speed, strict=True)))
     out = str(tmp_path / "s.nc")
     with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
         assert main(["generate", "--design", "file", "--points", str(csv), "--model", "confined-compression",

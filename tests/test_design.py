@@ -1,6 +1,7 @@
 """Designs: reproducibility, bounds and scales, stratification, CSV input, continuation chains."""
 
 
+from itertools import pairwise
 from pathlib import Path
 
 import numpy as np
@@ -148,7 +149,7 @@ def test_chains_partition_order_and_locality():
     for c in ch:  # kappa steps down along a chain
         assert np.all(np.diff(d.kappa[c]) <= 0)
     # consecutive samples are much closer in (width, log speed) than random pairs
-    steps = [_dist(d, a, b) for c in ch for a, b in zip(c, c[1:])]
+    steps = [_dist(d, a, b) for c in ch for a, b in pairwise(c)]
     rng = np.random.default_rng(0)
     pairs = [_dist(d, *rng.choice(60, 2, replace=False)) for _ in range(500)]
     assert np.mean(steps) < 0.6 * np.mean(pairs)

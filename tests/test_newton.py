@@ -1,5 +1,7 @@
 """Newton's method (fom.newton): plain and modified (chord steps on the last factorisation)."""
 
+from itertools import pairwise
+
 import numpy as np
 import pytest
 import scipy.sparse as sp
@@ -39,7 +41,7 @@ def test_modified_newton_converges_to_the_same_root_with_fewer_factorisations():
     assert np.allclose(x_mod, x_plain, rtol=0, atol=1e-10 * np.abs(x_plain).max())
     assert st_mod.factorizations < st_plain.factorizations
     assert st_mod.iterations > st_mod.factorizations  # some steps were chord steps
-    assert all(b < a for a, b in zip(st_mod.history, st_mod.history[1:]))  # every kept step lowered the residual
+    assert all(b < a for a, b in pairwise(st_mod.history))  # every kept step lowered the residual
 
 
 class StaleSolver:

@@ -42,7 +42,7 @@ def run(args) -> int:
 
         plot_relaxation_sweep(sweep, args.plot)
     lines = [f"{'kappa [m^2]':>12} {'t90 [s]':>12} {'t90*kappa/eta':>14}"]
-    for k, t in zip(sweep.kappas, sweep.t90):
+    for k, t in zip(sweep.kappas, sweep.t90, strict=True):
         lines.append(f"{k:12.3e} {t:12.4g} {t * k / mat.viscosity:14.5g}")
     spread = np.ptp(sweep.t90 * sweep.kappas) / np.mean(sweep.t90 * sweep.kappas)
     lines.append(f"spread of t90*kappa: {100 * spread:.3g} %")

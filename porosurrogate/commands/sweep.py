@@ -56,7 +56,7 @@ def run(args) -> int:
     from tqdm.auto import tqdm
 
     with tqdm(total=len(widths) * len(kappas), desc="sweep", disable=args.quiet, leave=False) as bar:
-        for (mat0, geo), w in zip(setups, widths):
+        for (mat0, geo), w in zip(setups, widths, strict=True):
             prev, rows, failures = None, [], []
             for k in kappas:
                 try:

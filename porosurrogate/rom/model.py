@@ -52,7 +52,7 @@ class ValidationInterface:
         from ..fom.newton import ConvergenceError
 
         sols = []
-        for a, b, c in zip(k, w, s):
+        for a, b, c in zip(k, w, s, strict=True):
             try:
                 sols.append(self.solve(float(a), float(b), float(c)))
             except ConvergenceError as exc:  # a failed point: NaN QoIs, infinite indicator

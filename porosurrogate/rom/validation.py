@@ -35,7 +35,7 @@ def check_dataset(model, ds):
 def field_errors(model, ds, indices, solutions) -> dict:
     """Relative (nodal Euclidean) errors of the reconstructed p and u at the dataset samples."""
     ep, eu = [], []
-    for i, s in zip(indices, solutions):
+    for i, s in zip(indices, solutions, strict=True):
         f = s.fields()
         p, u = np.asarray(ds["p"].values[i], float), np.asarray(ds["u"].values[i], float)
         ep.append(np.linalg.norm(f["p"] - p) / max(np.linalg.norm(p), 1e-300))

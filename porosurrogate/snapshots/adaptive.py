@@ -61,7 +61,7 @@ class SeedPool:
         self.states = []
 
     def add(self, kappa: float, width: float, speed: float, x: np.ndarray) -> None:
-        for p, v in zip(PARAMETERS, (kappa, width, speed)):
+        for p, v in zip(PARAMETERS, (kappa, width, speed), strict=True):
             self.params[p].append(float(v))
         self.states.append(np.asarray(x, float))
 

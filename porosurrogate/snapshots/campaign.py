@@ -232,7 +232,7 @@ def run_chain(model, run_dir: str, chain: list[int], points: list[dict], fields:
         raise CampaignError(f"this worker's FOM source differs from the one the campaign in {run_dir!r} started "
                             f"with (the code changed, or another version on the worker)")
     out = []
-    for index, point in zip(chain, points):
+    for index, point in zip(chain, points, strict=True):
         path = store.sample_path(run_dir, index)
         if os.path.exists(path):
             try:

@@ -155,7 +155,7 @@ def from_unit(u: np.ndarray, bounds: dict) -> dict:
 def to_unit(kappa, width, speed, bounds: dict) -> np.ndarray:
     """Inverse of :func:`from_unit`: (n, 3) design coordinates scaled to [0, 1]."""
     cols = []
-    for name, v in zip(PARAMETERS, (kappa, width, speed)):
+    for name, v in zip(PARAMETERS, (kappa, width, speed), strict=True):
         lo, hi = bounds[name]
         v = np.asarray(v, float)
         if LOG_SCALE[name]:
@@ -251,7 +251,7 @@ def from_csv(path: str, bounds: dict | None = None) -> Design:
     for lineno, row in enumerate(rows[1:], start=2):
         if len(row) != 3:
             raise ParameterError(f"{path}:{lineno}: expected 3 values, found {len(row)}")
-        for name, value in zip(header, row):
+        for name, value in zip(header, row, strict=True):
             cols[name].append(check_value(name, value.strip(), f" on line {lineno} of {path}"))
     if not cols["kappa"]:
         raise ParameterError(f"points file {path!r} has a header but no points")

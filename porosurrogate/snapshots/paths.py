@@ -64,7 +64,7 @@ def coordinates(point: dict) -> np.ndarray:
 
     Raises ValueError for a non-positive or non-finite kappa or speed (no path to such a point)."""
     out = []
-    for name, log in zip(NAMES, LOG):
+    for name, log in zip(NAMES, LOG, strict=True):
         v = float(point[name])
         if not math.isfinite(v) or (log and v <= 0):
             raise ValueError(f"{name} = {v:g} has no design coordinate")
@@ -74,7 +74,7 @@ def coordinates(point: dict) -> np.ndarray:
 
 def point_at(c: np.ndarray) -> dict:
     """The design point (SI) of design coordinates ``c`` (inverse of ``coordinates``)."""
-    return {name: float(10.0 ** v if log else v) for name, log, v in zip(NAMES, LOG, c)}
+    return {name: float(10.0 ** v if log else v) for name, log, v in zip(NAMES, LOG, c, strict=True)}
 
 
 def _fmt(point: dict) -> str:

@@ -120,7 +120,7 @@ def read_sample(path: str) -> dict:
         with np.load(path, allow_pickle=False) as z:
             rec = {
                 "index": int(z["index"]), "status": str(z["status"]), "message": str(z["message"]),
-                "qoi": dict(zip([str(s) for s in z["qoi_names"]], [float(v) for v in z["qoi_values"]])),
+                "qoi": dict(zip([str(s) for s in z["qoi_names"]], [float(v) for v in z["qoi_values"]], strict=True)),
                 "newton_iterations": int(z["newton_iterations"]), "wall_time": float(z["wall_time"]),
                 "seeded_from": int(z["seeded_from"]),
                 "fom_source": str(z["fom_source"]) if "fom_source" in z.files else "",

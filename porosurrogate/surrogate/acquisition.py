@@ -221,7 +221,7 @@ def propose(surrogate, qoi, batch: int, n_candidates: int = 2048, seed: int = 0,
     norms = [1.0] * len(terms) if len(terms) == 1 else [float(t.score([]).max()) or 1.0 for t in terms]
     picks, scores = [], []
     for _ in range(int(batch)):
-        sc = sum(t.score(picks) / n for t, n in zip(terms, norms))
+        sc = sum(t.score(picks) / n for t, n in zip(terms, norms, strict=True))
         sc[picks] = -np.inf
         j = int(np.argmax(sc))
         picks.append(j)

@@ -140,7 +140,7 @@ class ExtrapolationWarning(UserWarning):
 
 def _check_points(kappa, width, speed):
     arrays = np.broadcast_arrays(*(np.atleast_1d(np.asarray(a, dtype=float)) for a in (kappa, width, speed)))
-    for name, a in zip(PARAMETERS, arrays):
+    for name, a in zip(PARAMETERS, arrays, strict=True):
         bad = ~(np.isfinite(a) & (a > 0))
         if bad.any():
             raise ParameterError(f"{name} = {a[bad][0]!r} {PARAMETER_UNITS[name]}: must be a positive finite number")
@@ -358,7 +358,7 @@ class Surrogate:
         training sample rather than to a converged one."""
         outside, near_failed = self._extrapolation_masks(kappa, width, speed)
         why = [[] for _ in range(near_failed.size)]
-        for name, mask in zip(PARAMETERS, outside):
+        for name, mask in zip(PARAMETERS, outside, strict=True):
             lo, hi = self.bounds_[name]
             for i in np.flatnonzero(mask):
                 why[i].append(f"outside the training box in {name} [{lo:.4g}, {hi:.4g}] {PARAMETER_UNITS[name]}")
@@ -371,7 +371,7 @@ class Surrogate:
         self._check_fitted()
         k, w, s = _check_points(kappa, width, speed)
         outside = np.array([(a < self.bounds_[name][0] * (1 - 1e-9)) | (a > self.bounds_[name][1] * (1 + 1e-9))
-                            for name, a in zip(PARAMETERS, (k, w, s))])
+                            for name, a in zip(PARAMETERS, (k, w, s), strict=True)])
         ok, bad = self._cached("design features", self._design_features)
         near_failed = np.zeros(k.size, bool)
         if bad.size:

@@ -81,7 +81,7 @@ def _write_gate(g, gate: PeakGate, outputs: np.ndarray) -> None:
     for key in _HYPER:
         _variable(gg, key, ("member",), [getattr(p, key) for p in post])
     _variable(gg, "length_scale", ("member", "feature"), np.array([p.length_scale for p in post]))
-    for m, dim in zip(MEMBERS, ("train",) + BRANCHES):
+    for m, dim in zip(MEMBERS, ("train",) + BRANCHES, strict=True):
         _variable(gg, f"alpha_{m}", (dim,), gate.posteriors[m].alpha)
 
 
@@ -298,7 +298,7 @@ def load_surrogate(path: str):
                 return rho[i] * low.latent(*points, [q], std=False)[q][0]
 
             stored = _read_gp(high, path, model, where=" (group high)", offset=offset, extra=("rho",))
-            model.rho_ = {q: float(r) for q, r in zip(model.posteriors_, stored["rho"])}
+            model.rho_ = {q: float(r) for q, r in zip(model.posteriors_, stored["rho"], strict=True)}
     model.mesh_level_ = str(attrs.get("mesh_level", model.mesh_level_))
     model.fom_source_sha256_ = str(attrs.get("fom_source_sha256", "unrecorded"))
     return model

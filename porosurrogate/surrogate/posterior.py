@@ -33,6 +33,7 @@ QoIs costs a few numpy calls instead of a few per QoI.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from itertools import pairwise
 
 import numpy as np
 
@@ -192,7 +193,7 @@ class PosteriorStack:
         n = LinvT.shape[1]
         edges = np.linspace(0, n, -(-n // VARIANCE_BLOCK_WIDTH) + 1).astype(int)
         self.LinvT_blocks = [(int(hi), np.ascontiguousarray(LinvT[:, :hi, lo:hi]))
-                             for lo, hi in zip(edges[:-1], edges[1:])]
+                             for lo, hi in pairwise(edges)]
 
     def standardised(self, Xs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """At the query features Xs (Q, m, d), in standardised latent units: the means k*ᵀα (Q, m),
