@@ -143,7 +143,7 @@ def plot_parity(dataset, indices, pred: dict, report: dict, path: str) -> None:
     ncol = 4
     nrow = -(-len(names) // ncol)
     fig, axes = plt.subplots(nrow, ncol, figsize=(3.1 * ncol, 2.9 * nrow), squeeze=False)
-    for ax, q in zip(axes.ravel(), names, strict=True):
+    for ax, q in zip(axes.ravel()[:len(names)], names, strict=True):
         y = np.asarray(dataset[q].values, float)[indices]
         p = pred[q]
         m = np.asarray(p["mean"], float)

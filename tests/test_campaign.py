@@ -5,13 +5,13 @@ a cube of the bearing material), so every test runs real Newton iterations in se
 Where seeding matters (executors, resume, cold retry) it is ``seed_path_model.SeedPathModel``:
 the cube plus a memory of the chain's seeds, so that a wrong seed changes a QoI at order one."""
 
-from itertools import pairwise
 import os
 import signal
 import subprocess
 import sys
 import textwrap
 import time
+from itertools import pairwise
 
 import numpy as np
 import pytest

@@ -90,3 +90,19 @@ def test_bad_model_file(tmp_path, capsys):
         load_model(str(tmp_path / "none.nc"))
     assert main(["validate", "--dataset", str(tmp_path / "none.nc"), "--plot", str(tmp_path / "p.png")]) == 2
     assert not (tmp_path / "p.png").exists()
+
+
+def test_parity_plot_of_a_qoi_count_that_does_not_fill_its_grid(tmp_path):
+    """Five QoIs on a grid of four columns: the three spare panels are blanked, not an error."""
+    import xarray as xr
+
+    from porosurrogate.plots import plot_parity
+
+    names = ["a", "b", "c", "d", "e"]
+    ds = xr.Dataset({q: ("sample", np.arange(1.0, 4.0)) for q in names})
+    pred = {q: {"mean": np.arange(1.0, 4.0) * 1.01} for q in names}
+    rep = {"model": "gp", "n_test": 3, "mesh_level": "coarse",
+           "qoi": {q: {"median_rel_error": 0.01, "max_rel_error": 0.01, "units": "N"} for q in names}}
+    png = tmp_path / "parity.png"
+    plot_parity(ds, np.arange(3), pred, rep, str(png))
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
