@@ -202,6 +202,18 @@ def test_bearing_reference_mesh_matches_the_solver_numbering():
     assert ref["n_vertices"] == fom.space.n_p
 
 
+def test_bearing_reference_mesh_is_built_without_a_layout_warning(caplog):
+    """The reference mesh is rebuilt at every sample of a campaign: from contiguous arrays, so
+    that scikit-fem does not copy them and log a warning on stderr each time."""
+    import logging
+
+    from porosurrogate.snapshots.models import BearingModel
+
+    with caplog.at_level(logging.WARNING, logger="skfem"):
+        BearingModel(mesh="coarse").reference_mesh()
+    assert not [r for r in caplog.records if r.name.startswith("skfem")], caplog.text
+
+
 def test_qoi_metadata_location_rule():
     from porosurrogate.snapshots.models import BEARING_QOIS, metadata_for
 

@@ -175,7 +175,10 @@ def normalise_mesh(ref, coordinate_map: str, units: str) -> dict:
     if isinstance(ref, tuple) and len(ref) == 2:  # (points (N, 3), tets (E, 4)) of the vertices
         from skfem import MeshTet
 
-        ref = MeshTet(np.asarray(ref[0], float).T, np.asarray(ref[1], np.int64).T)
+        # contiguous (3, N) and (4, E) arrays: scikit-fem copies any other layout and warns about it on
+        # stderr at every sample of a campaign
+        ref = MeshTet(np.ascontiguousarray(np.asarray(ref[0], float).T),
+                      np.ascontiguousarray(np.asarray(ref[1], np.int64).T))
     if hasattr(ref, "p") and hasattr(ref, "t"):  # scikit-fem MeshTet: build the P2 numbering
         from skfem import CellBasis, ElementTetP2
 
