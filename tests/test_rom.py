@@ -387,9 +387,9 @@ def test_validate_refuses_a_dataset_without_fields_or_of_another_mesh(rom_file, 
 
 def test_validate_fom_resolves_the_full_model_cold_and_seeded(rom_file, train_ds, few, tmp_path, capsys):
     """``validate --fom`` at one training sample (a cold coarse start-up, 30-75 s, kept in the
-    default suite so that CI covers ``fom_resolve``): the
-    full model solved cold and from the nearest training state, both converging; the seeded solve,
-    which starts at (nearly) its own root, is the faster; the speed-ups are the medians' ratios."""
+    default suite so that CI covers ``fom_resolve``): the full model solved cold and from the
+    nearest training state, both converging; the seeded solve, which starts at (nearly) its own
+    root, is the faster; the speed-ups are the medians' ratios."""
     import json
 
     from porosurrogate.cli import main

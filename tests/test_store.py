@@ -203,8 +203,9 @@ def test_bearing_reference_mesh_matches_the_solver_numbering():
 
 
 def test_bearing_reference_mesh_is_built_without_a_layout_warning(caplog):
-    """The reference mesh is rebuilt at every sample of a campaign: from contiguous arrays, so
-    that scikit-fem does not copy them and log a warning on stderr each time."""
+    """The reference mesh is rebuilt by every chain of a campaign (every point of an adaptive
+    batch): from contiguous arrays, so that scikit-fem neither copies them nor logs a warning on
+    stderr each time."""
     import logging
 
     from porosurrogate.snapshots.models import BearingModel

@@ -176,7 +176,7 @@ def normalise_mesh(ref, coordinate_map: str, units: str) -> dict:
         from skfem import MeshTet
 
         # contiguous (3, N) and (4, E) arrays: scikit-fem copies any other layout and warns about it on
-        # stderr at every sample of a campaign
+        # stderr, once per chain of a campaign
         ref = MeshTet(np.ascontiguousarray(np.asarray(ref[0], float).T),
                       np.ascontiguousarray(np.asarray(ref[1], np.int64).T))
     if hasattr(ref, "p") and hasattr(ref, "t"):  # scikit-fem MeshTet: build the P2 numbering
