@@ -177,8 +177,8 @@ def normalise_mesh(ref, coordinate_map: str, units: str) -> dict:
 
         # contiguous (3, N) and (4, E) arrays: scikit-fem copies any other layout and warns about it on
         # stderr, once per chain of a campaign
-        ref = MeshTet(np.ascontiguousarray(np.asarray(ref[0], float).T),
-                      np.ascontiguousarray(np.asarray(ref[1], np.int64).T))
+        ref = MeshTet(np.ascontiguousarray(np.transpose(ref[0]), dtype=float),
+                      np.ascontiguousarray(np.transpose(ref[1]), dtype=np.int64))
     if hasattr(ref, "p") and hasattr(ref, "t"):  # scikit-fem MeshTet: build the P2 numbering
         from skfem import CellBasis, ElementTetP2
 
