@@ -51,4 +51,4 @@ def test_overrides_and_geometry_validation():
 def test_negative_storage_is_rejected():
     m = Material(shear_modulus=1.0, bulk_modulus=1.0, alpha=0.5, chi=0.0, porosity=0.9, viscosity=1.0, kappa=1.0)
     with pytest.raises(ParameterError, match="storage"):
-        m.storage
+        _ = m.storage

@@ -265,7 +265,7 @@ def test_bad_model_files(fitted, tmp_path):
         q.write_bytes(raw)
         _edit(str(q), edit)
         cases[name] = (str(q), msg)
-    for name, (path, msg) in cases.items():
+    for path, msg in cases.values():
         with pytest.raises(ParameterError, match=msg):
             Surrogate.load(path)
     with pytest.raises(ParameterError, match="does not exist"):
@@ -392,7 +392,7 @@ def test_peak_gate_save_load_and_bad_files(gated, tmp_path):
     ):
         q = tmp_path / f"{name}.nc"
         q.write_bytes(raw)
-        _edit(str(q), lambda nc: edit(nc.groups["peak_pressure_gate"]))
+        _edit(str(q), lambda nc, edit=edit: edit(nc.groups["peak_pressure_gate"]))
         with pytest.raises(ParameterError, match=msg):
             Surrogate.load(str(q))
     q = tmp_path / "no-gate.nc"  # the gate's group removed: the file no longer regresses the peak pressure

@@ -172,7 +172,7 @@ def split_newton(operator, q0: np.ndarray, atol: float = 1e-9, xtol: float = 1e-
         d, F, nF = np.zeros(q.size), r, hist[-1]
         target = max(eta * hist[-1], 0.1 * atol)
 
-        def linearised(dn):
+        def linearised(dn, r_lag=r_lag, K_lag=K_lag, q=q):
             return (r_lag + K_lag @ dn + operator.evaluate_surface(q + dn, want_matrix=False)[0],)
 
         for k in range(max_inner):
