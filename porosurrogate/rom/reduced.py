@@ -8,7 +8,8 @@ element's local DOFs, V_e (n_loc, r), the reduced residual and tangent are
 with r_e, K_e the full model's own element kernels (``local()`` with the weights, so
 xi_e enters exactly as it does in the full model's quadrature).  Nothing is assembled
 into a global vector or sparse matrix: the local state x_loc = V_loc q lives on the DOFs
-of the sampled elements only, and the contraction is one GEMM per term.
+of the sampled elements only; the element products are scattered onto the distinct DOFs
+of the sampled elements and contracted by one GEMM per block pair (:class:`BlockBases`).
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
+from numba import njit
 
 
 class ReducedOperator:
@@ -45,12 +47,10 @@ class ReducedOperator:
                 if r_u is None:
                     bases[1][name] = np.ascontiguousarray(self.V[dofs])  # (n_act, n_loc, r)
                 else:
-                    m = self.N_U_LOCAL[name]
-                    bases[1][name] = (np.ascontiguousarray(self.V[dofs[:, :m], :r_u]),
-                                      np.ascontiguousarray(self.V[dofs[:, m:], r_u:]))
+                    bases[1][name] = BlockBases(self.V, dofs, self.N_U_LOCAL[name], r_u)
         self.bases = bases
         self.active, self.Ve = bases  # active element positions; element bases V_e per term
-        self._Ve_single = {}  # float32 copies of the element bases, made on first use
+        self._Ve_single = {}  # float32 copies of the dense element bases, made on first use
         self._surface = None  # (surface terms, local rows of their DOFs, V at them): evaluate_surface
         self._last = (None, None)  # (q, V q) of the last evaluation: the line search's accepted
         # trial point is the next iterate, where the solver evaluates the surface tangents
@@ -81,12 +81,13 @@ class ReducedOperator:
         if q_last is None or not np.array_equal(q_last, q):
             x = self.V @ q
             self._last = (np.array(q, float), x)
-        return self._terms_at(x, names, want_matrix, lagged_single, t0)
+        return self._terms_at(x, names, want_matrix, self.lagged_terms if lagged_single else (), t0)
 
-    def evaluate_surface(self, q: np.ndarray, want_matrix: bool = True):
+    def evaluate_surface(self, q: np.ndarray, want_matrix: bool = True, single: bool = False):
         """(Σ r^, Σ K^ or None) of the terms that are not lagged (the film and the contact) at q,
         with V q formed on their DOFs only (~600 of the ~14 000 local rows: the split Newton's
-        inner iterations, ``rom.solve.split_newton``, cost the surface kernels and no more)."""
+        inner iterations, ``rom.solve.split_newton``, cost the surface kernels and no more).
+        ``single``: their tangents projected in single precision (the residuals stay exact)."""
         t0 = time.perf_counter()
         if self._surface is None:
             names = [n for n in self.weights if n not in self.lagged_terms and self.active[n].size]
@@ -95,15 +96,16 @@ class ReducedOperator:
         names, rows, V_rows = self._surface
         x = np.zeros(self.V.shape[0])
         x[rows] = V_rows @ q
-        return self._summed(self._terms_at(x, names, want_matrix, False, t0), want_matrix)
+        return self._summed(self._terms_at(x, names, want_matrix, names if single else (), t0), want_matrix)
 
-    def _terms_at(self, x: np.ndarray, names, want_matrix: bool, lagged_single: bool, t0: float) -> dict:
-        """``evaluate_terms`` at the local state x; the time since t0 is added to ``timing``
-        (kernels, with the forming of x) and the projections' to its projection."""
+    def _terms_at(self, x: np.ndarray, names, want_matrix: bool, single, t0: float) -> dict:
+        """``evaluate_terms`` at the local state x (the tangents of the terms in ``single``
+        projected in float32); the time since t0 is added to ``timing`` (kernels, with the
+        forming of x) and the projections' to its projection."""
         local = {name: self._local(name, x, want_matrix) for name in names if self.active[name].size}
         t1 = time.perf_counter()
         parts = {name: self._project(name, Re, Ke if want_matrix else None,
-                                     single=lagged_single and name in self.lagged_terms)
+                                     single=name in single)
                  for name, (Re, Ke) in local.items()}
         self.timing["kernels"] += t1 - t0
         self.timing["projection"] += time.perf_counter() - t1
@@ -117,49 +119,26 @@ class ReducedOperator:
 
     def _single_bases(self, name):
         if name not in self._Ve_single:
-            Ve = self.Ve[name]
-            self._Ve_single[name] = (Ve.astype(np.float32) if self.r_u is None
-                                     else tuple(v.astype(np.float32) for v in Ve))
+            self._Ve_single[name] = self.Ve[name].astype(np.float32)
         return self._Ve_single[name]
 
     def _project(self, name, Re, Ke, single: bool = False):
-        """(V_e^T r_e summed, V_e^T K_e V_e summed or None) of one term's element arrays: a
-        stacked matmul K_e V_e, then one GEMM over all elements (np.matmul measured 1.6x faster
-        than einsum's batched path here, which returns a non-contiguous product).  ``single``:
-        the tangent's products in float32 (the residual's stay in float64); measured on the
-        cells of the default coarse model: 65 -> 24 ms, relative difference 2e-7."""
-        r = np.zeros(self.r)
-        K = np.zeros((self.r, self.r)) if Ke is not None else None
-        if self.r_u is None:
-            Ve = self.Ve[name]
-            n, m, rr = Ve.shape
-            V2 = Ve.reshape(n * m, rr)
-            r += V2.T @ Re.reshape(n * m)
-            if Ke is not None and single:
-                Ve, Ke = self._single_bases(name), Ke.astype(np.float32)
-                V2 = Ve.reshape(n * m, rr)
-            if Ke is not None:
-                K += V2.T @ np.matmul(Ke, Ve).reshape(n * m, rr)
-            return r, K
-        Vu, Vp = self.Ve[name]
-        n, mu, ru = Vu.shape
-        mp, rp = Vp.shape[1], Vp.shape[2]
-        cu, cp = slice(0, ru), slice(ru, self.r)
-        Vu2 = Vu.reshape(n * mu, ru)
-        r[cu] += Vu2.T @ Re[:, :mu].reshape(n * mu)
-        if mp:
-            Vp2 = Vp.reshape(n * mp, rp)
-            r[cp] += Vp2.T @ Re[:, mu:].reshape(n * mp)
-        if Ke is not None and single:
-            Vu, Vp = self._single_bases(name)
-            Vu2, Vp2, Ke = Vu.reshape(n * mu, ru), Vp.reshape(n * mp, rp), Ke.astype(np.float32)
-        if Ke is not None:
-            K[cu, cu] += Vu2.T @ np.matmul(Ke[:, :mu, :mu], Vu).reshape(n * mu, ru)
-            if mp:
-                K[cu, cp] += Vu2.T @ np.matmul(Ke[:, :mu, mu:], Vp).reshape(n * mu, rp)
-                K[cp, cu] += Vp2.T @ np.matmul(Ke[:, mu:, :mu], Vu).reshape(n * mp, ru)
-                K[cp, cp] += Vp2.T @ np.matmul(Ke[:, mu:, mu:], Vp).reshape(n * mp, rp)
-        return r, K
+        """(V_e^T r_e summed, V_e^T K_e V_e summed or None) of one term's element arrays.
+        ``single``: the tangent's products in float32 (the residual's stay in float64; measured
+        on the cells of the default coarse model: relative difference 2e-7).  With the block
+        bases (``r_u`` given) the work is :meth:`BlockBases.project`'s; V treated as dense: a
+        stacked matmul K_e V_e, then one GEMM over all elements."""
+        if self.r_u is not None:
+            return self.Ve[name].project(Re, Ke, self.r, single)
+        Ve = self.Ve[name]
+        n, m, rr = Ve.shape
+        r = Ve.reshape(n * m, rr).T @ Re.reshape(n * m)
+        if Ke is None:
+            return r, None
+        if single:
+            Ve, Ke = self._single_bases(name), Ke.astype(np.float32)
+        K = Ve.reshape(n * m, rr).T @ np.matmul(Ke, Ve).reshape(n * m, rr)
+        return r, K.astype(float)
 
     def element_contributions(self, name: str, x_loc: np.ndarray) -> np.ndarray:
         """(n_el, r) projected element residuals V_e^T r_e(x) of every element of a term
@@ -169,3 +148,77 @@ class ReducedOperator:
         Re, _ = t.local(x_loc, None, np.ones(n_el), False)
         Vall = self.V[self.sampled.local_dofs(name)]  # (n_el, n_loc, r)
         return np.einsum("emr,em->er", Vall, Re, optimize=True)
+
+
+@njit(cache=True)
+def _scatter_rows(index, X, n_rows):
+    """out[index[k]] += X[k] for every row k of X: (n_rows, X.shape[1]), X's dtype."""
+    out = np.zeros((n_rows, X.shape[1]), X.dtype)
+    for k in range(X.shape[0]):
+        i = index[k]
+        for j in range(X.shape[1]):
+            out[i, j] += X[k, j]
+    return out
+
+
+class BlockBases:
+    """One term's element bases for V = blockdiag(V_u, V_p), and the distinct local rows they touch.
+
+    Block b (0: displacement, its ``n_u_local`` first local DOFs per element and the first
+    ``r_u`` columns; 1: pressure, the rest) holds the element bases V_e^b (n_el, m_b, r_b), the
+    distinct local DOFs ``rows[b]`` of its elements with V at them, ``V_rows[b]``, and each
+    element DOF's position among them, ``inverse[b]`` (n_el, m_b).  A sum over elements
+    sum_e V_e^T A_e is then scattered first and contracted once: V_rows^T (sum_e P_e^T A_e),
+    P_e the element's gather.  The sampled cells share their DOFs ~5 times (3398 cells, 30
+    displacement DOFs each, touch 22 302 distinct ones in the 128 + 128 model), so the GEMM
+    is ~5x smaller than over the stacked element rows.  An off-diagonal block (30 x 4 per cell)
+    is contracted on its narrow side first.  Measured on the 3398 cells of that model, one
+    thread (``python bench/rom_projection.py``): tangent in float32 173 -> 70 ms, residual
+    12 -> 3 ms against the stacked GEMMs."""
+
+    def __init__(self, V: np.ndarray, dofs: np.ndarray, n_u_local: int, r_u: int):
+        self.local = (slice(0, n_u_local), slice(n_u_local, dofs.shape[1]))
+        self.cols = (slice(0, r_u), slice(r_u, V.shape[1]))
+        self.Ve, self.inverse, self.V_rows = [], [], []
+        for loc, cols in zip(self.local, self.cols):
+            d = dofs[:, loc]
+            rows, inverse = np.unique(d, return_inverse=True)
+            self.Ve.append(np.ascontiguousarray(V[d, cols]))
+            self.inverse.append(inverse.reshape(d.shape).astype(np.int64))
+            self.V_rows.append(np.ascontiguousarray(V[rows, cols]))
+        self._single = None  # float32 copies of Ve and V_rows, made on first use
+
+    def _bases(self, single: bool):
+        if not single:
+            return self.Ve, self.V_rows
+        if self._single is None:
+            self._single = ([v.astype(np.float32) for v in self.Ve], [v.astype(np.float32) for v in self.V_rows])
+        return self._single
+
+    def project(self, Re: np.ndarray, Ke, r: int, single: bool = False):
+        """(sum_e V_e^T r_e, sum_e V_e^T K_e V_e or None) of element residuals Re (n_el, n_loc)
+        and tangents Ke (n_el, n_loc, n_loc); the tangent's products in float32 if ``single``."""
+        rhat = np.zeros(r)
+        for b, (loc, cols) in enumerate(zip(self.local, self.cols)):
+            if self.inverse[b].size:
+                assembled = np.bincount(self.inverse[b].ravel(), Re[:, loc].ravel(), self.V_rows[b].shape[0])
+                rhat[cols] = self.V_rows[b].T @ assembled
+        if Ke is None:
+            return rhat, None
+        Ve, V_rows = self._bases(single)
+        Kd = Ke.astype(np.float32) if single else Ke
+        K = np.zeros((r, r))
+        for i, (loc_i, cols_i) in enumerate(zip(self.local, self.cols)):
+            for j, (loc_j, cols_j) in enumerate(zip(self.local, self.cols)):
+                if not (self.inverse[i].size and self.inverse[j].size):
+                    continue
+                Kij = Kd[:, loc_i, loc_j]
+                if Kij.shape[1] <= Kij.shape[2]:  # K_e V_e (n_el, m_i, r_j), scattered by the rows' DOFs
+                    KV = np.matmul(Kij, Ve[j])
+                    A = _scatter_rows(self.inverse[i].ravel(), KV.reshape(-1, KV.shape[2]), V_rows[i].shape[0])
+                    K[cols_i, cols_j] = V_rows[i].T @ A
+                else:  # the narrower side first: K_e^T V_e (n_el, m_j, r_i), scattered by the columns' DOFs
+                    KtV = np.matmul(Kij.transpose(0, 2, 1), Ve[i])
+                    A = _scatter_rows(self.inverse[j].ravel(), KtV.reshape(-1, KtV.shape[2]), V_rows[j].shape[0])
+                    K[cols_i, cols_j] = A.T @ V_rows[j]
+        return rhat, K

@@ -144,7 +144,9 @@ def split_newton(operator, q0: np.ndarray, atol: float = 1e-9, xtol: float = 1e-
     """Solve r^(q) = 0 from q0 by split Newton (module docstring): outer steps on the exact residual,
     each the root of the residual with the lagged terms linearised, found by an inner Newton on the
     surface terms.  ``r0``: r^(q0), if already known (the lagged terms' part of it comes with
-    their first tangent, at q0).  Returns (q, info) as ``reduced_newton`` (``iterations``: outer
+    their first tangent, at q0).  ``lagged_single``: the lagged tangent and the inner Newton's
+    surface tangents projected in single precision (the inner problem is solved to ``eta`` only;
+    every residual stays exact).  Returns (q, info) as ``reduced_newton`` (``iterations``: outer
     steps; ``surface_tangents``: inner tangents; also ``inner_iterations``); raises
     ``ConvergenceError`` naming ``label`` and the residual history."""
     lagged = tuple(operator.lagged_terms)
@@ -176,7 +178,7 @@ def split_newton(operator, q0: np.ndarray, atol: float = 1e-9, xtol: float = 1e-
             return (r_lag + K_lag @ dn + operator.evaluate_surface(q + dn, want_matrix=False)[0],)
 
         for k in range(max_inner):
-            K_surf = operator.evaluate_surface(q + d)[1]
+            K_surf = operator.evaluate_surface(q + d, single=lagged_single)[1]
             surface += 1
             t0 = time.perf_counter()
             dd = _newton_step(K_lag + K_surf, F)
