@@ -429,15 +429,16 @@ def test_train_rom_help_states_the_model_defaults(capsys):
     """The parser is built without importing the reduced model (every command builds it), so its
     help text states the defaults as literals: they must be the ones ``train_rom`` uses."""
     from porosurrogate.cli import main
-    from porosurrogate.rom.model import DEFAULT_BAND_WEIGHT, DEFAULT_ECSW_TOL, DEFAULT_SIZE
+    from porosurrogate.rom.model import DEFAULT_BAND_WEIGHT, DEFAULT_ECSW_TOL, DEFAULT_EXACT_FILM_CELLS, DEFAULT_SIZE
 
     with pytest.raises(SystemExit):
         main(["train-rom", "--help"])
     text = " ".join(capsys.readouterr().out.split())
     assert f"(default {DEFAULT_SIZE[0]},{DEFAULT_SIZE[1]}," in text
     assert f"(default {DEFAULT_BAND_WEIGHT:g};" in text
-    assert f"(default {DEFAULT_ECSW_TOL:.0e};".replace("e-0", "e-") in text
+    assert f"ECSW fit tolerance (default {DEFAULT_ECSW_TOL:.0e},".replace("e-0", "e-") in text
+    assert f"others (default: {'on' if DEFAULT_EXACT_FILM_CELLS else 'off'})" in text
     from porosurrogate.rom.clustered import DEFAULT_CLUSTER_ECSW_TOL, DEFAULT_CLUSTER_SIZE
 
-    assert f"{DEFAULT_CLUSTER_ECSW_TOL:.0e} with --clusters)".replace("e-0", "e-") in text
+    assert DEFAULT_CLUSTER_ECSW_TOL == DEFAULT_ECSW_TOL  # the help states one default for both
     assert f"(default {DEFAULT_CLUSTER_SIZE})" in text

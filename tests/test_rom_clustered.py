@@ -179,4 +179,4 @@ def test_train_rom_help_states_the_cluster_defaults(capsys):
         main(["train-rom", "--help"])
     text = " ".join(capsys.readouterr().out.split())
     assert f"(default {DEFAULT_CLUSTER_SIZE})" in text
-    assert f"{DEFAULT_CLUSTER_ECSW_TOL:.0e} with --clusters".replace("e-0", "e-") in text
+    assert f"(default {DEFAULT_CLUSTER_ECSW_TOL:.0e}, the same with --clusters)".replace("e-0", "e-") in text

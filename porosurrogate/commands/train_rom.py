@@ -18,15 +18,15 @@ def add_arguments(p):
     g.add_argument("--tol", type=float, default=None,
                    help="POD truncation: energy left out of each block (instead of --size)")
     g.add_argument("--size", default=None,
-                   help="POD truncation: modes per block, N or NU,NP (default 60,62, capped at the snapshots)")
+                   help="POD truncation: modes per block, N or NU,NP (default 128,128, capped at the snapshots)")
     p.add_argument("--band-weight", type=float, default=None,
                    help="weight of the contact band's displacement in the POD inner product (default 30; 1 = plain)")
     p.add_argument("--no-hyper", action="store_true", help="no hyper-reduction: every cell with weight 1 (slow)")
     p.add_argument("--ecsw-tol", type=float, default=None,
-                   help="ECSW fit tolerance (default 1e-2; 1e-3 with --clusters)")
+                   help="ECSW fit tolerance (default 1e-3, the same with --clusters)")
     p.add_argument("--exact-film-cells", action=argparse.BooleanOptionalAction, default=None,
                    help="the cells under the film zone keep weight 1, ECSW fits the others "
-                        "(default: with --clusters only)")
+                        "(default: on)")
     p.add_argument("--clusters", type=int, default=None, metavar="C",
                    help="a model of local bases: C models, each on the samples nearest one k-means cluster "
                         "(instead of one global basis; docs/rom.md section 8)")
@@ -66,7 +66,7 @@ def run(args) -> int:
             if getattr(args, flag) not in (None, 1):
                 raise ParameterError(f"--{flag.replace('_', '-')} is only used with --clusters")
         rom = train_rom(args.dataset, tol=tol, size=size, hyper=not args.no_hyper, progress=not args.quiet,
-                        ecsw_tol=etol, band_weight=bw, exact_film_cells=bool(args.exact_film_cells))
+                        ecsw_tol=etol, band_weight=bw, exact_film_cells=args.exact_film_cells is not False)
     else:
         return _run_clustered(args, bw)
     rom.save(args.out)

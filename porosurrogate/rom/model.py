@@ -21,10 +21,11 @@ from .solve import reduced_newton, split_newton
 
 KIND = "rom"
 DEFAULT_TOL = None  # POD truncation by energy: off by default (the default is DEFAULT_SIZE)
-DEFAULT_SIZE = (60, 62)  # modes (u, p), capped at the number of snapshots: measured on the 124 coarse
-# training samples, 30 u modes (tol 1e-5) gave 2-4x the p error of 60 (the gap is what needs them)
-DEFAULT_ECSW_TOL = 1e-2  # relative residual of the ECSW fit: 3e-2 / 1e-2 give 933 / 1419 cells and p errors
-# 5.3 / 3.45 % (median, coarse test set), online 0.50 -> 0.60 s from 3e-2 to 1e-2 in one process (docs/rom.md, 7)
+DEFAULT_SIZE = (128, 128)  # modes (u, p), capped at the number of snapshots: every snapshot of the 128
+# coarse training samples.  Against 60 + 62 modes the test medians fall 2-6x (p 3.45 -> 1.64 %, docs/rom.md, 7)
+DEFAULT_ECSW_TOL = 1e-3  # relative residual of the ECSW fit: at 128 + 128 modes 1e-2 / 3e-3 / 1e-3 give
+# 1976 / 2721 / 3398 cells and p errors 2.80 / 1.82 / 1.58 % (median, coarse test set; docs/rom.md, 7)
+DEFAULT_EXACT_FILM_CELLS = True  # the cells under the film zone keep weight 1 (docs/rom.md, 3)
 DEFAULT_BAND_WEIGHT = 30.0  # weight of the contact band's displacement in the POD inner product
 PARAMS = ("kappa", "width", "speed")
 QOI_MAIN = ("fluid_load_bs", "solid_load_bs", "fluid_load_ls", "solid_load_ls", "total_load", "peak_pressure")

@@ -169,12 +169,12 @@ class BlockBases:
     distinct local DOFs ``rows[b]`` of its elements with V at them, ``V_rows[b]``, and each
     element DOF's position among them, ``inverse[b]`` (n_el, m_b).  A sum over elements
     sum_e V_e^T A_e is then scattered first and contracted once: V_rows^T (sum_e P_e^T A_e),
-    P_e the element's gather.  The sampled cells share their DOFs ~5 times (3398 cells, 30
-    displacement DOFs each, touch 22 302 distinct ones in the 128 + 128 model), so the GEMM
-    is ~5x smaller than over the stacked element rows.  An off-diagonal block (30 x 4 per cell)
-    is contracted on its narrow side first.  Measured on the 3398 cells of that model, one
-    thread (``python bench/rom_projection.py``): tangent in float32 173 -> 70 ms, residual
-    12 -> 3 ms against the stacked GEMMs."""
+    P_e the element's gather.  The sampled cells share their DOFs ~5 times (3421 cells, 30
+    displacement DOFs each, touch 22 374 distinct ones in the default 128 + 128 model), so the
+    GEMM is ~5x smaller than over the stacked element rows.  An off-diagonal block (30 x 4 per
+    cell) is contracted on its narrow side first.  Measured on those cells, one thread
+    (``bench/rom_projection_results.txt``): tangent in float32 185 -> 67 ms, residual 11.9 ->
+    2.8 ms against the stacked GEMMs."""
 
     def __init__(self, V: np.ndarray, dofs: np.ndarray, n_u_local: int, r_u: int):
         self.local = (slice(0, n_u_local), slice(n_u_local, dofs.shape[1]))

@@ -11,7 +11,8 @@ import numpy as np
 from ..params import BearingGeometry, Material, ParameterError
 from .basis import pod, projection_error, states_from_dataset
 from .ecsw import nnls_tolerance
-from .model import DEFAULT_BAND_WEIGHT, DEFAULT_ECSW_TOL, DEFAULT_SIZE, DEFAULT_TOL, ReducedModel, scaled_parameters
+from .model import (DEFAULT_BAND_WEIGHT, DEFAULT_ECSW_TOL, DEFAULT_EXACT_FILM_CELLS, DEFAULT_SIZE, DEFAULT_TOL,
+                    ReducedModel, scaled_parameters)
 from .reduced import ReducedOperator
 from .sampled import W_REF, SampledBearing, extract
 
@@ -57,7 +58,7 @@ def train_rom(dataset, tol: float | None = DEFAULT_TOL, size=None, hyper: bool =
               ecsw_tol: float = DEFAULT_ECSW_TOL, allow_stale: bool = False, indicator_vertices: int = 40,
               vm_per_state: int = 4, perturbation: float = 0.25, max_active: int | None = None,
               indices=None, max_rows: int = 9000, ecsw_checkpoints=(), band_weight: float = DEFAULT_BAND_WEIGHT,
-              exact_film_cells: bool = False) -> ReducedModel:
+              exact_film_cells: bool = DEFAULT_EXACT_FILM_CELLS) -> ReducedModel:
     """Train a reduced model on the converged samples of a snapshot dataset (an xarray
     Dataset from ``snapshots.store.open_dataset``, or its path).
 
@@ -134,11 +135,16 @@ def train_rom(dataset, tol: float | None = DEFAULT_TOL, size=None, hyper: bool =
     scaled = scaled_parameters(k[ok], w[ok], om[ok], (np.zeros(3), np.ones(3)))
     lo, hi = scaled.min(axis=0), scaled.max(axis=0)
     zs = (scaled - lo) / np.where(hi > lo, hi - lo, 1.0)
-    rows, rhs = [], []
     n_pert = int(np.clip(max_rows // max(ru + rp, 1) - len(ok), 0, len(ok))) if perturbation > 0 else 0
     pert = set(np.linspace(0, len(ok) - 1, n_pert).round().astype(int).tolist()) if n_pert else set()
     vm_cells = set()
     score = np.zeros(ref.space.n_p)
+    # the ECSW system, filled in place (a list of blocks and a stack would hold it twice):
+    # rows (state, block, reduced row), columns the cells; each block scaled by its exact residual
+    n_states = len(ok) + len(pert)
+    Gm = np.empty((n_states * (ru + rp), n_cells)) if hyper else None
+    bv = np.empty(n_states * (ru + rp)) if hyper else None
+    n_rows = 0
     bar = _bar(progress, len(ok), "train-rom: element contributions")
     from ..fom.assembly import assemble_vector
 
@@ -153,7 +159,7 @@ def train_rom(dataset, tol: float | None = DEFAULT_TOL, size=None, hyper: bool =
         d[j] = np.inf
         nn = int(np.argmin(d)) if len(ok) > 1 else j
         states = [Qt[j]] + ([Qt[j] + perturbation * (Qt[nn] - Qt[j])] if j in pert else [])
-        for q in states:
+        for q in states if hyper else ():
             xl = Vl @ q
             Gi = op.element_contributions("cells", xl)  # (E, r)
             for blk in (slice(0, ru), slice(ru, ru + rp)):
@@ -161,8 +167,9 @@ def train_rom(dataset, tol: float | None = DEFAULT_TOL, size=None, hyper: bool =
                 bb = Gb.sum(axis=1)
                 nb = np.linalg.norm(bb)
                 scale = 1.0 / nb if nb > 0 else 0.0
-                rows.append(Gb * scale)
-                rhs.append(bb * scale)
+                Gm[n_rows:n_rows + bb.size] = Gb * scale
+                bv[n_rows:n_rows + bb.size] = bb * scale
+                n_rows += bb.size
         # von Mises peaks of the true state; residual of the projected state per vertex
         xtrue = X[g, j]
         _, vm = cell_fields(sb, xtrue)
@@ -182,11 +189,8 @@ def train_rom(dataset, tol: float | None = DEFAULT_TOL, size=None, hyper: bool =
             bar.update()
     if bar is not None:
         bar.close()
-    ecsw_info = {"tolerance": None, "residual": 0.0, "states": len(rhs) // 2}
+    ecsw_info = {"tolerance": None, "residual": 0.0, "states": 0}
     if hyper:
-        Gm = np.vstack(rows)
-        bv = np.concatenate(rhs)
-        del rows
         bar = _bar(progress, None, "train-rom: ECSW (NNLS)")
 
         def prog(it, nact, rel):
