@@ -125,7 +125,7 @@ class ReducedOperator:
     def _project(self, name, Re, Ke, single: bool = False):
         """(V_e^T r_e summed, V_e^T K_e V_e summed or None) of one term's element arrays.
         ``single``: the tangent's products in float32 (the residual's stay in float64; measured
-        on the cells of the default coarse model: relative difference 2e-7).  With the block
+        on the cells of the default coarse model: relative difference 6e-7).  With the block
         bases (``r_u`` given) the work is :meth:`BlockBases.project`'s; V treated as dense: a
         stacked matmul K_e V_e, then one GEMM over all elements."""
         if self.r_u is not None:
@@ -165,9 +165,9 @@ class BlockBases:
     """One term's element bases for V = blockdiag(V_u, V_p), and the distinct local rows they touch.
 
     Block b (0: displacement, its ``n_u_local`` first local DOFs per element and the first
-    ``r_u`` columns; 1: pressure, the rest) holds the element bases V_e^b (n_el, m_b, r_b), the
-    distinct local DOFs ``rows[b]`` of its elements with V at them, ``V_rows[b]``, and each
-    element DOF's position among them, ``inverse[b]`` (n_el, m_b).  A sum over elements
+    ``r_u`` columns; 1: pressure, the rest) holds the element bases V_e^b (n_el, m_b, r_b), V at
+    the distinct local DOFs of its elements, ``V_rows[b]``, and each element DOF's position among
+    those, ``inverse[b]`` (n_el, m_b).  A sum over elements
     sum_e V_e^T A_e is then scattered first and contracted once: V_rows^T (sum_e P_e^T A_e),
     P_e the element's gather.  The sampled cells share their DOFs ~5 times (3421 cells, 30
     displacement DOFs each, touch 22 374 distinct ones in the default 128 + 128 model), so the
