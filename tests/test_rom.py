@@ -280,6 +280,28 @@ def test_continuation_fallback_lands_on_the_direct_root_and_fails_fast_at_its_st
         rom.arrays["train_q"][:] = broken
 
 
+def test_failed_start_falls_back_to_the_next_nearest_training_states(rom):
+    """Where every Newton variant fails from the nearest training state (here a NaN start), split
+    Newton tries the next nearest states' coordinates before the continuation, and the answer names
+    the sample it started from; with those gone too, the solve fails at the continuation's start."""
+    from porosurrogate.fom.newton import ConvergenceError
+
+    k, w, om = 2e-15, 4.1e-3, 1.3
+    order = rom.nearest_order(k, w, om)
+    second = rom.solve(k, w, om, start=int(order[1]))
+    saved = rom.arrays["train_q"].copy()
+    try:
+        rom.arrays["train_q"][order[0]] = np.nan
+        sol = rom.solve(k, w, om)
+        assert sol.start_sample == int(rom.arrays["train_sample"][order[1]])
+        np.testing.assert_allclose(sol.q, second.q, rtol=0, atol=1e-6 * np.linalg.norm(second.q))
+        rom.arrays["train_q"][order[: 1 + rom.EXTRA_STARTS]] = np.nan
+        with pytest.raises(ConvergenceError, match="own parameters"):
+            rom.solve(k, w, om)
+    finally:
+        rom.arrays["train_q"][:] = saved
+
+
 def test_save_load_roundtrip_and_refusals(rom, tmp_path):
     from porosurrogate.rom import load_rom
 

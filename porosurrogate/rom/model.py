@@ -118,6 +118,7 @@ class ReducedModel(ValidationInterface):
     and ``arrays`` (numpy) are everything it holds, and everything ``save`` writes."""
 
     kind = KIND
+    EXTRA_STARTS = 3  # training states split Newton also tries where it fails from the nearest (section 5)
 
     def __init__(self, meta: dict, arrays: dict):
         self.meta = meta
@@ -202,8 +203,12 @@ class ReducedModel(ValidationInterface):
         return self
 
     def nearest(self, kappa, width, speed) -> int:
+        return int(self.nearest_order(kappa, width, speed)[0])
+
+    def nearest_order(self, kappa, width, speed) -> np.ndarray:
+        """Training positions by distance from the point in the scaled parameter space."""
         z = scaled_parameters([kappa], [width], [speed], self.bounds)[0]
-        return int(np.argmin(np.linalg.norm(self.train_scaled - z, axis=1)))
+        return np.argsort(np.linalg.norm(self.train_scaled - z, axis=1), kind="stable")
 
     def blended_start(self, kappa, width, speed, k: int = 4) -> np.ndarray:
         """Inverse-distance (squared) blend of the k nearest training states' coordinates."""
@@ -321,10 +326,17 @@ class ReducedModel(ValidationInterface):
         label = f"reduced solve kappa={kappa:.3e} m^2 width={width:.4g} m speed={speed:.4g} rad/s"
         steps, q, first_failure = 1, None, None
         # split Newton; where it fails, Newton with the lagged cells tangent, then plain Newton (the
-        # lagged tangent can lead where Newton stalls), then the continuation (docs/rom.md, section 5)
-        for solver in (split_newton, reduced_newton, functools.partial(reduced_newton, refresh=0.0)):
+        # lagged tangent can lead where Newton stalls), then split Newton from the next nearest
+        # training states, then the continuation (docs/rom.md, section 5)
+        tries = [(split_newton, i0, q0, r0), (reduced_newton, i0, q0, r0),
+                 (functools.partial(reduced_newton, refresh=0.0), i0, q0, r0)]
+        if start is None:
+            tries += [(split_newton, int(j), self.arrays["train_q"][j], None)
+                      for j in self.nearest_order(kappa, width, speed)[1:1 + self.EXTRA_STARTS]]
+        for solver, i, qs, rs in tries:
             try:
-                q, info = solver(op, q0, atol=self.meta["atol"], label=label, r0=r0)
+                q, info = solver(op, qs, atol=self.meta["atol"], label=label, r0=rs)
+                i0 = i
                 break
             except ConvergenceError as exc:
                 first_failure = first_failure or exc
