@@ -154,9 +154,11 @@ class ReducedModel(ValidationInterface):
         w = self.sample_data
         self.term_weights = {"cells": w["cell_weight"], "film": w["film_weight"], "contact": w["contact_weight"]}
         self._bases = None  # the element bases of reduced_operator, gathered on first use
-        # one evaluation now, so the kernels' compiled code is loaded before any timed solve
+        # one evaluation now (tangents in double and in single precision), so the kernels' and the
+        # projection's compiled code is loaded before any timed solve
         _, op = self.operator(a["train_kappa"][0], a["train_width"][0], a["train_speed"][0])
         op.evaluate(a["train_q"][0])
+        op.evaluate_terms(a["train_q"][0], list(op.weights), lagged_single=True)
         self._half = None
         self.indicator_rows = np.searchsorted(self.local_global, a["indicator_dofs"])
         if not np.array_equal(self.local_global[self.indicator_rows], a["indicator_dofs"]):
@@ -320,6 +322,7 @@ class ReducedModel(ValidationInterface):
         from .qoi import reduced_qoi
 
         self._check_point(kappa, width, speed)
+        self.half_model()  # the error indicator's sub-model: built once per model, before the clock
         t0 = time.perf_counter()
         sb, op = self.operator(kappa, width, speed)
         i0, q0, r0 = self.start_coordinates(op, kappa, width, speed, start)

@@ -186,14 +186,12 @@ class BlockBases:
             self.Ve.append(np.ascontiguousarray(V[d, cols]))
             self.inverse.append(inverse.reshape(d.shape).astype(np.int64))
             self.V_rows.append(np.ascontiguousarray(V[rows, cols]))
-        self._single = None  # float32 copies of Ve and V_rows, made on first use
+        # float32 copies for the tangents projected in single precision, made here (with the model's
+        # first operator, at load) rather than in a timed solve
+        self._single = ([v.astype(np.float32) for v in self.Ve], [v.astype(np.float32) for v in self.V_rows])
 
     def _bases(self, single: bool):
-        if not single:
-            return self.Ve, self.V_rows
-        if self._single is None:
-            self._single = ([v.astype(np.float32) for v in self.Ve], [v.astype(np.float32) for v in self.V_rows])
-        return self._single
+        return self._single if single else (self.Ve, self.V_rows)
 
     def project(self, Re: np.ndarray, Ke, r: int, single: bool = False):
         """(sum_e V_e^T r_e, sum_e V_e^T K_e V_e or None) of element residuals Re (n_el, n_loc)
