@@ -15,13 +15,18 @@ process, and the largest difference relative to the baseline's largest entry.
 from __future__ import annotations
 
 import argparse
-import time
+import os
+import sys
 
 import numba
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from porosurrogate.rom import load_rom
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+from surrogate import median_time  # noqa: E402
+
+from porosurrogate.rom import load_rom  # noqa: E402
 
 
 def stacked(bases, Re, Ke, r, single):
@@ -43,15 +48,6 @@ def stacked(bases, Re, Ke, r, single):
                 KV = np.matmul(Kd[:, loc_i, loc_j], Vj)
                 K[cols_i, cols_j] = Vi.reshape(n * m, -1).T @ KV.reshape(n * m, -1)
     return rhat, K
-
-
-def median_ms(f, repeat):
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        f()
-        times.append(time.perf_counter() - t0)
-    return 1e3 * float(np.median(times))
 
 
 def main(argv=None):
@@ -78,8 +74,8 @@ def main(argv=None):
             ref = stacked(bases, Re, K, op.r, single)
             k = 0 if K is None else 1
             diff = np.abs(new[k] - ref[k]).max() / np.abs(ref[k]).max()
-            t_ref = median_ms(lambda K=K, single=single: stacked(bases, Re, K, op.r, single), args.repeat)
-            t_new = median_ms(lambda K=K, single=single: bases.project(Re, K, op.r, single), args.repeat)
+            t_ref = 1e3 * median_time(lambda K=K, single=single: stacked(bases, Re, K, op.r, single), args.repeat)
+            t_new = 1e3 * median_time(lambda K=K, single=single: bases.project(Re, K, op.r, single), args.repeat)
             print(f"{label:<22} {t_ref:12.2f} {t_new:8.2f} {t_new / t_ref:7.2f} {diff:13.1e}")
 
 

@@ -138,16 +138,19 @@ class ReducedOperator:
         if single:
             Ve, Ke = self._single_bases(name), Ke.astype(np.float32)
         K = Ve.reshape(n * m, rr).T @ np.matmul(Ke, Ve).reshape(n * m, rr)
-        return r, K.astype(float)
+        return r, K.astype(float, copy=False)
 
     def element_contributions(self, name: str, x_loc: np.ndarray) -> np.ndarray:
-        """(n_el, r) projected element residuals V_e^T r_e(x) of every element of a term
-        (weight 1 each): the columns of the ECSW system."""
-        t = self.sampled.terms[name]
-        n_el = self.sampled.local_dofs(name).shape[0]
-        Re, _ = t.local(x_loc, None, np.ones(n_el), False)
-        Vall = self.V[self.sampled.local_dofs(name)]  # (n_el, n_loc, r)
-        return np.einsum("emr,em->er", Vall, Re, optimize=True)
+        """:func:`element_contributions` of this operator's sample and basis."""
+        return element_contributions(self.sampled, self.V, name, x_loc)
+
+
+def element_contributions(sampled, V_loc: np.ndarray, name: str, x_loc: np.ndarray) -> np.ndarray:
+    """(n_el, r) projected element residuals V_e^T r_e(x) of every element of a term of a
+    ``SampledBearing`` (weight 1 each), V_loc its local basis: the columns of the ECSW system."""
+    dofs = sampled.local_dofs(name)
+    Re, _ = sampled.terms[name].local(x_loc, None, np.ones(dofs.shape[0]), False)
+    return np.einsum("emr,em->er", V_loc[dofs], Re, optimize=True)
 
 
 @njit(cache=True)

@@ -13,7 +13,7 @@ from .basis import pod, projection_error, states_from_dataset
 from .ecsw import nnls_tolerance
 from .model import (DEFAULT_BAND_WEIGHT, DEFAULT_ECSW_TOL, DEFAULT_EXACT_FILM_CELLS, DEFAULT_SIZE, DEFAULT_TOL,
                     ReducedModel, scaled_parameters)
-from .reduced import ReducedOperator
+from .reduced import element_contributions
 from .sampled import W_REF, SampledBearing, extract
 
 
@@ -154,14 +154,13 @@ def train_rom(dataset, tol: float | None = DEFAULT_TOL, size=None, hyper: bool =
                             ref.options, float(w[i]))
         g = sb.space.global_dofs(n_u)
         Vl = V[g]
-        op = ReducedOperator(sb, Vl, {"cells": np.ones(n_cells)})
         d = np.linalg.norm(zs - zs[j], axis=1)
         d[j] = np.inf
         nn = int(np.argmin(d)) if len(ok) > 1 else j
         states = [Qt[j]] + ([Qt[j] + perturbation * (Qt[nn] - Qt[j])] if j in pert else [])
         for q in states if hyper else ():
             xl = Vl @ q
-            Gi = op.element_contributions("cells", xl)  # (E, r)
+            Gi = element_contributions(sb, Vl, "cells", xl)  # (E, r)
             for blk in (slice(0, ru), slice(ru, ru + rp)):
                 Gb = Gi[:, blk].T
                 bb = Gb.sum(axis=1)
