@@ -44,3 +44,13 @@ def test_json_to_a_pipe_writes_through_it_and_keeps_it_a_pipe(tmp_path):
     assert stat.S_ISFIFO(os.stat(fifo).st_mode)
     assert json.loads(got[0]) == {"a": 2}
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out.fifo"]
+
+
+def test_json_is_strict_non_finite_values_are_null(capsys):
+    import numpy as np
+
+    write_json("-", {"failed": float("nan"), "errors": np.array([0.5, np.inf]), "n": np.int64(3),
+                     "nested": {"x": (-np.inf, np.float32(2.0))}})
+    text = capsys.readouterr().out
+    assert "NaN" not in text and "Infinity" not in text
+    assert json.loads(text) == {"failed": None, "errors": [0.5, None], "n": 3, "nested": {"x": [None, 2.0]}}

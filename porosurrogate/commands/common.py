@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import stat
 import sys
@@ -38,17 +39,27 @@ def atomic_write(path: str, write) -> None:
         raise
 
 
-def _default(o):
+def _strict(o):
+    """``o`` with numpy arrays and scalars as Python lists and numbers, and every non-finite float
+    (a failed point's NaN, an infinite relative error) as None: JSON has no NaN or Infinity, and
+    strict parsers (jq, JavaScript's JSON.parse) refuse Python's extension."""
+    if isinstance(o, dict):
+        return {k: _strict(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_strict(v) for v in o]
     if isinstance(o, np.ndarray):
-        return o.tolist()
+        return _strict(o.tolist())
     if isinstance(o, np.generic):
-        return o.item()
-    raise TypeError(f"cannot serialise {type(o).__name__}")
+        return _strict(o.item())
+    if isinstance(o, float) and not math.isfinite(o):
+        return None
+    return o
 
 
 def write_json(path: str, data: dict) -> None:
-    """Write ``data`` as JSON to ``path``, or to standard output for ``-``."""
-    text = json.dumps(data, indent=1, default=_default)
+    """Write ``data`` as strict JSON to ``path``, or to standard output for ``-`` (NaN and
+    infinities as null)."""
+    text = json.dumps(_strict(data), indent=1, allow_nan=False)
     if path == "-":
         sys.stdout.write(text + "\n")
         return
