@@ -132,7 +132,9 @@ def test_numpy_posterior_equals_scikit_learn():
     Xs = rng.uniform(size=(200, 3))
     m_ref, s_ref = gpr.predict(Xs, return_std=True)
     m, s = post.predict(Xs)
-    np.testing.assert_allclose(m, m_ref, rtol=1e-10, atol=1e-12)
+    # round-off on the outputs' scale (~1): BLAS builds sum in other orders, and a mean near zero
+    # differed by 2.7e-12 (1.9e-10 relative) on numpy 2.4.6; a wrong posterior is off by >= 1e-4
+    np.testing.assert_allclose(m, m_ref, rtol=1e-10, atol=1e-10 * np.abs(m_ref).max())
     np.testing.assert_allclose(s, s_ref, rtol=1e-7)
     assert post.factor_error() < 1e-8
 

@@ -39,27 +39,28 @@ def atomic_write(path: str, write) -> None:
         raise
 
 
-def _strict(o):
-    """``o`` with numpy arrays and scalars as Python lists and numbers, and every non-finite float
-    (a failed point's NaN, an infinite relative error) as None: JSON has no NaN or Infinity, and
-    strict parsers (jq, JavaScript's JSON.parse) refuse Python's extension."""
+def _jsonable(o, strict: bool):
+    """``o`` with numpy arrays and scalars as Python lists and numbers; with ``strict`` every
+    non-finite float (a failed point's NaN, an infinite relative error) as None: JSON has no NaN or
+    Infinity, and strict parsers (jq, JavaScript's JSON.parse) refuse Python's extension."""
     if isinstance(o, dict):
-        return {k: _strict(v) for k, v in o.items()}
+        return {k: _jsonable(v, strict) for k, v in o.items()}
     if isinstance(o, (list, tuple)):
-        return [_strict(v) for v in o]
+        return [_jsonable(v, strict) for v in o]
     if isinstance(o, np.ndarray):
-        return _strict(o.tolist())
+        return _jsonable(o.tolist(), strict)
     if isinstance(o, np.generic):
-        return _strict(o.item())
-    if isinstance(o, float) and not math.isfinite(o):
+        return _jsonable(o.item(), strict)
+    if strict and isinstance(o, float) and not math.isfinite(o):
         return None
     return o
 
 
-def write_json(path: str, data: dict) -> None:
-    """Write ``data`` as strict JSON to ``path``, or to standard output for ``-`` (NaN and
-    infinities as null)."""
-    text = json.dumps(_strict(data), indent=1, allow_nan=False)
+def write_json(path: str, data: dict, strict: bool = True) -> None:
+    """Write ``data`` as JSON to ``path``, or to standard output for ``-``: strict JSON (NaN and
+    infinities as null) for users' outputs; ``strict=False`` keeps Python's NaN / Infinity, for
+    the package's own files that must read back equal (a run folder's campaign options)."""
+    text = json.dumps(_jsonable(data, strict), indent=1, allow_nan=not strict)
     if path == "-":
         sys.stdout.write(text + "\n")
         return

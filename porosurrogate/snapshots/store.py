@@ -178,7 +178,8 @@ def write_campaign(run_dir: str, info: dict) -> None:
     from ..commands.common import write_json
 
     os.makedirs(run_dir, exist_ok=True)
-    write_json(os.path.join(run_dir, CAMPAIGN_FILE), info)
+    # not strict: a resume compares these options, far = inf included, with the new ones
+    write_json(os.path.join(run_dir, CAMPAIGN_FILE), info, strict=False)
 
 
 def read_campaign(run_dir: str) -> dict:
