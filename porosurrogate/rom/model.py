@@ -308,7 +308,8 @@ class ReducedModel(ValidationInterface):
 
         # the reduced problem is small: one thread for numba's element kernels and for BLAS
         # (measured on the 2-core machine under load: kernels 6x, GEMMs 3-10x faster than with
-        # two threads, whose parallel regions wait for a descheduled thread)
+        # two threads, whose parallel regions wait for a descheduled thread; idle, model E's
+        # solves take 1.38x as long with two threads as with one, docs/experiments.md)
         threads = numba.get_num_threads()
         numba.set_num_threads(1)
         try:
