@@ -48,10 +48,22 @@ def _full_model(rom, kappa, width, speed):
     return rom.full_model(width, speed, kappa)
 
 
+def test_fields_that_break_the_dirichlet_conditions_are_refused(rom, train_ds, few):
+    from porosurrogate.fom.bearing import BearingModel
+    from porosurrogate.rom import train_rom
+
+    fm = BearingModel(rom.material, BearingGeometry(width=3e-3, speed=1.0, interference=rom.interference), "coarse")
+    node, comp = divmod(int(fm.fixed[fm.fixed < fm.space.n_u][0]), 3)
+    bad = train_ds.isel(sample=few[:2]).copy(deep=True)
+    bad["u"].values[0, node, comp] = 1e-6  # [m]: a displacement where the bearing is held
+    with pytest.raises(ParameterError, match="do not vanish on the constrained DOFs"):
+        train_rom(bad, size=2, hyper=False, progress=False, allow_stale=True)
+
+
 def test_basis_vanishes_on_dirichlet_dofs(rom):
     from porosurrogate.fom.bearing import BearingModel
 
-    assert rom.meta["dirichlet_max"] < 1e-10
+    assert rom.meta["dirichlet_max"] < 1e-10  # the SVD's round-off there, before it is set to zero
     fm = BearingModel(rom.material, BearingGeometry(width=3e-3, speed=1.0, interference=rom.interference), "coarse")
     assert np.abs(rom.V[fm.fixed]).max() == 0.0
     # orthonormal blocks
