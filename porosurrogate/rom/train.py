@@ -117,16 +117,14 @@ def train_rom(dataset, tol: float | None = DEFAULT_TOL, size=None, hyper: bool =
     V = np.zeros((ref.n_dofs, ru + rp))
     V[:n_u, :ru] = Vu
     V[n_u:, ru:] = Vp
-    if ref.fixed.size:
-        on_fixed = float(np.abs(X[ref.fixed]).max())
-        if on_fixed > 1e-10 * float(np.abs(X).max()):
-            raise ParameterError(f"the dataset's fields do not vanish on the constrained DOFs ({on_fixed:.2e} "
-                                 f"nondimensional, largest value {float(np.abs(X).max()):.2e})")
+    on_fixed, largest = (float(np.abs(X[ref.fixed]).max()) if ref.fixed.size else 0.0), float(np.abs(X).max())
+    if on_fixed > 1e-10 * largest:
+        raise ParameterError(f"the dataset's fields do not vanish on the constrained DOFs ({on_fixed:.2e} "
+                             f"nondimensional, largest value {largest:.2e})")
     # the snapshots vanish on the constrained DOFs, so their POD modes do in exact arithmetic; the SVD
     # leaves round-off there that grows in the trailing modes (~eps ||X|| / s_i: 5e-10 at 254 modes
     # of 254 snapshots), and those rows are set to zero; dirichlet_max records the largest before
     dirichlet = float(np.abs(V[ref.fixed]).max()) if ref.fixed.size else 0.0
-    V[ref.fixed] = 0.0
     V[ref.fixed] = 0.0
     Qt = (V.T @ X).T  # (ns, r)
     # contact band: the lubricating facets of the film zone (the penalty pressure elsewhere is
