@@ -2,13 +2,14 @@
 revision of the same function run in the same process.
 
     python bench/ecsw_fit.py [--dataset datasets/bearing_train.nc] [--cluster 0] \
-        [--tol 1e-2,3e-3,1e-3] [--baseline-rev 6ea2957^] [--repeat 1]
+        [--tol 1e-2,3e-3,1e-3] [--baseline-rev c815b3b] [--repeat 1]
 
 The system is the one ``train-rom --clusters 8`` fits for one member: the element contributions
 of the cells at the K = 48 training states nearest to k-means centre ``--cluster`` (seed 0) and
 their perturbed states, K + K modes (8928 rows by 7440 cells on the coarse mesh).  The
 baseline is ``porosurrogate/rom/ecsw.py`` as it was at git revision ``--baseline-rev``, loaded
-from the repository's history (the default is the revision before the factor downdate).  Both
+from the repository's history (the default is the last revision that fitted on G itself, before
+the normal equations; the current code's time includes forming them from G).  Both
 run with the process's BLAS threads; the table gives the cells, the residual reached and the
 median time of each, and their ratio (time of the baseline / time of the current code).  A
 1500 x 1500 matmul is timed first as a probe of the host's speed.
@@ -33,7 +34,8 @@ class _System(Exception):
 
 
 def member_system(dataset: str, cluster: int):
-    """(G, b) of the ECSW fit of cluster ``cluster``'s member model (8 clusters of 48)."""
+    """(G, b) of the ECSW fit of cluster ``cluster``'s member model (8 clusters of 48): the row
+    blocks that training adds to its normal equations, stacked."""
     import porosurrogate.rom.train as train
     from porosurrogate.rom.clustered import cluster_layout
     from porosurrogate.rom.model import scaled_parameters
@@ -45,21 +47,25 @@ def member_system(dataset: str, cluster: int):
     raw = scaled_parameters(k, w, om, (np.zeros(3), np.ones(3)))
     z = scaled_parameters(k, w, om, (raw.min(axis=0), raw.max(axis=0)))
     _, near = cluster_layout(z, 8, 48, 0)
-    got = {}
+    rows, rhs = [], []
 
-    def grab(G, b, tol, **kw):
-        got["G"], got["b"] = G, b
+    class Recorded(train.NormalEquations):
+        def add_rows(self, G_rows, b_rows):
+            rows.append(np.array(G_rows))
+            rhs.append(np.array(b_rows))
+
+    def stop(*args, **kw):
         raise _System
 
-    fit = train.nnls_tolerance
-    train.nnls_tolerance = grab
+    saved = train.NormalEquations, train.nnls_gram
+    train.NormalEquations, train.nnls_gram = Recorded, stop
     try:
         train.train_rom(ds, indices=np.sort(ok[near[cluster]]), progress=False, tol=None, size=(48, 48))
     except _System:
         pass
     finally:
-        train.nnls_tolerance = fit
-    return got["G"], got["b"]
+        train.NormalEquations, train.nnls_gram = saved
+    return np.vstack(rows), np.concatenate(rhs)
 
 
 def baseline_function(rev: str):
@@ -76,7 +82,7 @@ def main(argv=None):
     ap.add_argument("--dataset", default=os.path.join(ROOT, "datasets", "bearing_train.nc"))
     ap.add_argument("--cluster", type=int, default=0)
     ap.add_argument("--tol", default="1e-2,3e-3,1e-3")
-    ap.add_argument("--baseline-rev", default="6ea2957^")
+    ap.add_argument("--baseline-rev", default="c815b3b")
     ap.add_argument("--repeat", type=int, default=1)
     a = ap.parse_args(argv)
     from porosurrogate.rom.ecsw import nnls_tolerance

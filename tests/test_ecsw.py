@@ -1,10 +1,11 @@
-"""The ECSW fit's sparse NNLS (rom/ecsw.py) against scipy's NNLS, and its factor downdate."""
+"""The ECSW fit's sparse NNLS (rom/ecsw.py) against scipy's NNLS, its normal equations and its factor
+downdate."""
 
 import numpy as np
 import pytest
 from scipy.optimize import nnls
 
-from porosurrogate.rom.ecsw import _cholesky_delete, nnls_tolerance
+from porosurrogate.rom.ecsw import NormalEquations, _cholesky_delete, nnls_gram, nnls_tolerance
 
 
 @pytest.mark.parametrize("s", [0, 3, 6])
@@ -66,3 +67,22 @@ def test_fixed_columns_keep_weight_one_and_the_tolerance_stays_relative_to_b():
     rest, rel_rest = nnls_tolerance(G[:, free], b - G[:, fixed].sum(axis=1), 0.02 * np.linalg.norm(b)
                                     / np.linalg.norm(b - G[:, fixed].sum(axis=1)))
     np.testing.assert_allclose(xi[free], rest, atol=1e-12)
+
+
+def test_normal_equations_added_by_row_blocks_are_those_of_the_stacked_system():
+    """Training adds the system a state and block at a time: the sums must be G^T G, G^T b, b^T b
+    of the stacked rows, and the fit on them the fit on G."""
+    rng = np.random.default_rng(4)
+    G = np.abs(rng.standard_normal((90, 300)))
+    b = G.sum(axis=1)
+    eq = NormalEquations(300)
+    for rows in np.split(np.arange(90), [7, 50]):
+        eq.add_rows(G[rows], b[rows])
+    assert eq.rows == 90
+    np.testing.assert_allclose(eq.gram(), G.T @ G, rtol=1e-13)
+    np.testing.assert_allclose(eq.c, G.T @ b, rtol=1e-13)
+    assert eq.bb == pytest.approx(b @ b, rel=1e-13)
+    xi, rel = nnls_gram(eq.gram(), eq.c, eq.bb, 0.01)
+    assert 0 < np.count_nonzero(xi) < 90 and rel <= 0.01
+    assert np.linalg.norm(G @ xi - b) / np.linalg.norm(b) == pytest.approx(rel, rel=1e-10)
+    np.testing.assert_allclose(xi, nnls_tolerance(G, b, 0.01)[0], atol=1e-12)

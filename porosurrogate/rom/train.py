@@ -10,7 +10,7 @@ import numpy as np
 
 from ..params import BearingGeometry, Material, ParameterError
 from .basis import pod, projection_error, states_from_dataset
-from .ecsw import nnls_tolerance
+from .ecsw import NormalEquations, nnls_gram
 from .model import (DEFAULT_BAND_WEIGHT, DEFAULT_ECSW_TOL, DEFAULT_EXACT_FILM_CELLS, DEFAULT_SIZE, DEFAULT_TOL,
                     ReducedModel, scaled_parameters)
 from .reduced import element_contributions
@@ -144,12 +144,9 @@ def train_rom(dataset, tol: float | None = DEFAULT_TOL, size=None, hyper: bool =
     pert = set(np.linspace(0, len(ok) - 1, n_pert).round().astype(int).tolist()) if n_pert else set()
     vm_cells = set()
     score = np.zeros(ref.space.n_p)
-    # the ECSW system, filled in place (a list of blocks and a stack would hold it twice):
-    # rows (state, block, reduced row), columns the cells; each block scaled by its exact residual
-    n_states = len(ok) + len(pert)
-    Gm = np.empty((n_states * (ru + rp), n_cells)) if hyper else None
-    bv = np.empty(n_states * (ru + rp)) if hyper else None
-    n_rows = 0
+    # the ECSW system's normal equations: rows (state, block, reduced row), columns the cells;
+    # each block scaled by its exact residual
+    system = NormalEquations(n_cells) if hyper else None
     bar = _bar(progress, len(ok), "train-rom: element contributions")
     from ..fom.assembly import assemble_vector
 
@@ -171,9 +168,7 @@ def train_rom(dataset, tol: float | None = DEFAULT_TOL, size=None, hyper: bool =
                 bb = Gb.sum(axis=1)
                 nb = np.linalg.norm(bb)
                 scale = 1.0 / nb if nb > 0 else 0.0
-                Gm[n_rows:n_rows + bb.size] = Gb * scale
-                bv[n_rows:n_rows + bb.size] = bb * scale
-                n_rows += bb.size
+                system.add_rows(Gb * scale, bb * scale)
         # von Mises peaks of the true state; residual of the projected state per vertex
         xtrue = X[g, j]
         _, vm = cell_fields(sb, xtrue)
@@ -205,14 +200,14 @@ def train_rom(dataset, tol: float | None = DEFAULT_TOL, size=None, hyper: bool =
         t0 = time.perf_counter()
         ckpt = {float(c): None for c in ecsw_checkpoints if c > ecsw_tol}
         exact = film_cells(ref) if exact_film_cells else np.zeros(0, int)
-        xi, rel = nnls_tolerance(Gm, bv, ecsw_tol, max_active=max_active, progress=prog, checkpoints=ckpt,
-                                 fixed=exact)
+        xi, rel = nnls_gram(system.gram(), system.c, system.bb, ecsw_tol, max_active=max_active, progress=prog,
+                            checkpoints=ckpt, fixed=exact)
         if bar is not None:
             bar.close()
-        ecsw_info = {"tolerance": ecsw_tol, "residual": rel, "states": len(bv) // (ru + rp) if ru + rp else 0,
+        ecsw_info = {"tolerance": ecsw_tol, "residual": rel, "states": len(ok) + len(pert),
                      "perturbed_states": len(pert), "exact_film_cells": int(exact.size),
-                     "rows": int(Gm.shape[0]), "seconds": time.perf_counter() - t0}
-        del Gm
+                     "rows": system.rows, "seconds": time.perf_counter() - t0}
+        del system
     else:
         xi = np.ones(n_cells)
     ind_v = np.argsort(score)[-indicator_vertices:] if indicator_vertices > 0 else np.zeros(0, int)
