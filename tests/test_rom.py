@@ -440,23 +440,28 @@ def test_validate_fom_resolves_the_full_model_cold_and_seeded(rom_file, train_ds
 
 
 def test_train_rom_command_writes_model_and_figure(train_ds, few, tmp_path, capsys):
-    """`train-rom` on a five-sample dataset without hyper-reduction: the model file loads, the
-    singular-value figure is written, and the JSON states the sizes asked for."""
+    """`train-rom` on five samples in two campaign files (2 + 3) without hyper-reduction: the
+    files are concatenated, the model file loads, the singular-value figure is written, and the
+    JSON states the sizes asked for."""
     import json
 
     from porosurrogate.cli import main
     from porosurrogate.rom import load_rom
 
-    subset = tmp_path / "five.nc"
-    train_ds.isel(sample=few).to_netcdf(subset, engine="netcdf4")
+    parts = [str(tmp_path / "two.nc"), str(tmp_path / "three.nc")]
+    train_ds.isel(sample=few[:2]).to_netcdf(parts[0], engine="netcdf4")
+    train_ds.isel(sample=few[2:]).to_netcdf(parts[1], engine="netcdf4")
     out, png = tmp_path / "r.nc", tmp_path / "sv.png"
-    assert main(["train-rom", "--dataset", str(subset), "--size", "4", "--no-hyper", "--out", str(out),
+    assert main(["train-rom", "--dataset", *parts, "--size", "4", "--no-hyper", "--out", str(out),
                  "--plot", str(png), "--json", "-", "--quiet"]) == 0
     rep = json.loads(capsys.readouterr().out)
     assert rep["model"] == "rom" and rep["basis"] == {"u": 4, "p": 4} and rep["reduced_dimension"] == 8
+    assert rep["n_train"] == 5
     assert rep["sampled_elements"]["cells"] == rep["sampled_elements"]["cells_total"]  # no hyper-reduction
     assert png.stat().st_size > 10_000
-    assert load_rom(str(out)).kind == "rom"
+    model = load_rom(str(out))
+    assert model.kind == "rom" and model.meta["dataset"] == parts
+    np.testing.assert_allclose(model.arrays["train_kappa"], train_ds["kappa"].values[few])
 
 
 def test_train_rom_help_states_the_model_defaults(capsys):

@@ -102,6 +102,51 @@ def test_dataset_command_errors_are_one_line(tmp_path, capsys):
     assert "\n" not in err and "not a readable netCDF file" in err
 
 
+def test_dataset_merge_renumbers_the_samples_and_keeps_the_fields(dataset, tmp_path, capsys):
+    path, _ = dataset
+    out = str(tmp_path / "both.nc")
+    assert main(["dataset", "merge", path, path, "--out", out, "--json", "-", "--quiet"]) == 0
+    assert json.loads(capsys.readouterr().out)["samples"] == 8
+    one, both = store.open_dataset(path), store.open_dataset(out)
+    np.testing.assert_array_equal(both["sample"].values, np.arange(8))
+    for v in ("kappa", "status", "settlement", "u", "p"):
+        np.testing.assert_array_equal(both[v].values, np.concatenate([one[v].values] * 2), err_msg=v)
+    s = one["seeded_from"].values
+    assert (s >= 0).any(), "the test campaign must have seeded samples"
+    np.testing.assert_array_equal(both["seeded_from"].values, np.r_[s, np.where(s >= 0, s + 4, s)])
+    c = one["chain"].values
+    np.testing.assert_array_equal(both["chain"].values, np.r_[c, c + c.max() + 1])
+    np.testing.assert_array_equal(both["mesh_cells"].values, one["mesh_cells"].values)
+    parts = json.loads(both.attrs["merged_from"])
+    assert [p["name"] for p in parts] == [path, path] and [p["samples"] for p in parts] == [4, 4]
+    # what the reduced model trains on: several paths are this concatenation
+    xr.testing.assert_equal(store.open_datasets([path, path]), both)
+
+
+def test_dataset_merge_refuses_other_campaigns_in_one_line(dataset, tmp_path, capsys):
+    path, run = dataset
+    other = tmp_path / "other.nc"
+    ds = store.open_dataset(path)
+    ds.attrs["mesh_level"] = "fine"
+    ds.to_netcdf(other)
+    bare = str(tmp_path / "bare.nc")
+    store.combine(run, bare, fields=False)
+    out = str(tmp_path / "m.nc")
+    cases = [([path, str(other)], "differ in mesh_level (coarse and fine)"),
+             ([path, bare], "has no fields (u, p): leave the fields out (--no-fields)")]
+    for files, message in cases:
+        assert main(["dataset", "merge", *files, "--out", out]) == 2
+        err = capsys.readouterr().err.strip()
+        assert "\n" not in err and message in err, err
+        assert not os.path.exists(out)
+    assert main(["dataset", "merge", path, "--out", path]) == 2
+    assert "is one of the inputs" in capsys.readouterr().err
+    assert main(["dataset", "merge", path, bare, "--out", out, "--no-fields", "--quiet"]) == 0
+    merged = store.open_dataset(out)
+    assert "u" not in merged and "mesh_nodes" not in merged and int(merged.attrs["fields"]) == 0
+    assert merged.sizes["sample"] == 8
+
+
 # VTK's quadratic tetrahedron (vtkQuadraticTetra): vertices 0-3 with 0, 1, 2 counter-clockwise seen
 # from 3, then the mid-edge nodes of (0,1), (1,2), (2,0), (0,3), (1,3), (2,3) -- from the VTK
 # documentation, not from the module under test

@@ -1,11 +1,15 @@
-"""``porosurrogate dataset``: inspect a snapshot dataset or export one sample for ParaView."""
+"""``porosurrogate dataset``: inspect a snapshot dataset, export one sample for ParaView, or merge
+campaigns into one dataset."""
 
 from __future__ import annotations
+
+import os
 
 from .common import report, write_json
 
 NAME = "dataset"
-HELP = "summarise a snapshot dataset (info) or export one sample's fields as VTU (export)"
+HELP = ("summarise a snapshot dataset (info), export one sample's fields as VTU (export), or merge campaigns of "
+        "one model, mesh and FOM revision into one dataset (merge)")
 
 
 def add_arguments(p):
@@ -21,6 +25,14 @@ def add_arguments(p):
     exp.add_argument("--vtu", required=True, metavar="PATH", help="output .vtu file")
     exp.add_argument("--quiet", action="store_true")
     exp.set_defaults(json=None)
+    mer = sub.add_parser("merge", help="concatenate campaign datasets (samples renumbered in the order given)")
+    mer.add_argument("files", nargs="+", metavar="FILE", help="datasets written by porosurrogate generate")
+    mer.add_argument("--out", required=True, metavar="PATH", help="the merged dataset (.nc)")
+    mer.add_argument("--no-fields", action="store_true", help="leave the fields (u, p) out (every input then "
+                     "may lack them)")
+    mer.add_argument("--json", metavar="PATH", help="write the merged dataset's summary as JSON; '-' for standard "
+                     "output")
+    mer.add_argument("--quiet", action="store_true")
 
 
 def _text(s: dict) -> str:
@@ -45,6 +57,16 @@ def run(args) -> int:
     from ..params import ParameterError
     from ..snapshots import store
 
+    if args.action == "merge":
+        if os.path.abspath(args.out) in {os.path.abspath(f) for f in args.files}:
+            raise ParameterError(f"--out {args.out!r} is one of the inputs: write the merged dataset elsewhere")
+        ds = store.concat([store.open_dataset(f) for f in args.files], args.files, fields=not args.no_fields)
+        store.write_dataset(ds, args.out)
+        s = store.summary(ds, args.out)
+        if args.json:
+            write_json(args.json, s)
+        report(args, _text(s))
+        return 0
     ds = store.open_dataset(args.file)
     if args.action == "info":
         s = store.summary(ds, args.file)

@@ -13,7 +13,9 @@ HELP = "train the POD-Galerkin reduced model (ECSW hyper-reduction) on a snapsho
 
 
 def add_arguments(p):
-    p.add_argument("--dataset", required=True, metavar="TRAIN.nc", help="snapshot dataset with fields (u, p)")
+    p.add_argument("--dataset", required=True, nargs="+", metavar="TRAIN.nc",
+                   help="snapshot dataset(s) with fields (u, p) of one mesh and FOM revision; several are "
+                        "concatenated (porosurrogate dataset merge)")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--tol", type=float, default=None,
                    help="POD truncation: energy left out of each block (instead of --size)")

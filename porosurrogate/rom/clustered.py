@@ -154,19 +154,20 @@ def train_clustered_rom(dataset, clusters: int = DEFAULT_CLUSTERS, cluster_size:
                         exact_film_cells: bool = True, seed: int = 0,
                         workers: int = 1, progress: bool = True, allow_stale: bool = False,
                         **train_kw) -> ClusteredReducedModel:
-    """Train C = ``clusters`` local models on a snapshot dataset (its path, or an open dataset
-    when ``workers`` is 1).  Each member keeps all ``cluster_size`` = K snapshots of its cluster
+    """Train C = ``clusters`` local models on a snapshot dataset (its path, a list of paths to
+    concatenate, or an open dataset when ``workers`` is 1).  Each member keeps all ``cluster_size`` = K snapshots of its cluster
     per block (K + K modes) and, by default, its film cells exact in its ECSW fit;
     ``train_kw`` go to :func:`train_rom` (e.g. ``band_weight``)."""
-    from ..snapshots.store import open_dataset
+    from ..snapshots.store import open_datasets
     from .train import _training_samples
 
     t0 = time.perf_counter()
     for name, v, lo in (("clusters", clusters, 1), ("cluster size", cluster_size, 2), ("workers", workers, 1)):
         if not isinstance(v, (int, np.integer)) or v < lo:
             raise ParameterError(f"{name} = {v!r} is out of range: an integer >= {lo}")
-    ds = open_dataset(dataset) if isinstance(dataset, str) else dataset
-    if workers > 1 and not isinstance(dataset, str):
+    paths = isinstance(dataset, (str, list, tuple))
+    ds = open_datasets(dataset) if paths else dataset
+    if workers > 1 and not paths:
         raise ParameterError("training on several workers needs the dataset's path, not an open dataset")
     ok, *_ = _training_samples(ds, allow_stale)
     if clusters > ok.size:

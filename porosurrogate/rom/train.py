@@ -60,7 +60,8 @@ def train_rom(dataset, tol: float | None = DEFAULT_TOL, size=None, hyper: bool =
               indices=None, max_rows: int = 9000, ecsw_checkpoints=(), band_weight: float = DEFAULT_BAND_WEIGHT,
               exact_film_cells: bool = DEFAULT_EXACT_FILM_CELLS) -> ReducedModel:
     """Train a reduced model on the converged samples of a snapshot dataset (an xarray
-    Dataset from ``snapshots.store.open_dataset``, or its path).
+    Dataset from ``snapshots.store.open_dataset``, its path, or a list of paths of campaigns
+    to concatenate: ``snapshots.store.concat``).
 
     ``tol`` / ``size``: POD truncation of each block (energy left out / number of modes; a
     pair (r_u, r_p) for sizes per block).  ``hyper``: ECSW of the cells to ``ecsw_tol``
@@ -74,11 +75,14 @@ def train_rom(dataset, tol: float | None = DEFAULT_TOL, size=None, hyper: bool =
     keep weight 1 and ECSW fits the others (:func:`film_cells`)."""
     from ..fom.bearing import BearingModel
     from ..fom.qoi import cell_fields
-    from ..snapshots.store import open_dataset
+    from ..snapshots.store import open_datasets
 
     t_start = time.perf_counter()
-    src = dataset if isinstance(dataset, str) else dataset.attrs.get("title", "dataset")
-    ds = open_dataset(dataset) if isinstance(dataset, str) else dataset
+    if isinstance(dataset, (str, list, tuple)):
+        src = dataset if isinstance(dataset, str) or len(dataset) > 1 else dataset[0]
+        ds = open_datasets(dataset)
+    else:
+        src, ds = dataset.attrs.get("title", "dataset"), dataset
     ok, interference, rec_fp, cur_fp = _training_samples(ds, allow_stale)
     if indices is not None:
         indices = np.asarray(indices, int)
@@ -239,7 +243,8 @@ def train_rom(dataset, tol: float | None = DEFAULT_TOL, size=None, hyper: bool =
     meta = {
         "material": mat.to_dict(), "interference": interference, "options": opt, "mesh_level": level,
         "fom_source_sha256": cur_fp, "dataset_fom_source_sha256": rec_fp,
-        "dataset_mesh_sha256": str(ds.attrs.get("mesh_sha256", "unrecorded")), "dataset": str(src),
+        "dataset_mesh_sha256": str(ds.attrs.get("mesh_sha256", "unrecorded")),
+        "dataset": str(src) if isinstance(src, str) else [str(p) for p in src],
         "tol": tol, "size": size if not isinstance(size, tuple) else list(size), "hyper": bool(hyper),
         "ecsw": ecsw_info, "r_u": ru, "r_p": rp, "n_u": n_u, "n_dofs": int(ref.n_dofs),
         "n_cells": n_cells, "n_film_facets": int(ref.film_surface.n_facets), "n_ls_facets": int(ref.ls.n_facets),

@@ -98,12 +98,13 @@ def fom_resolve(model, ds, indices, online) -> dict:
     from ..fom.bearing import solve_bearing
     from ..fom.newton import ConvergenceError
     from ..params import BearingGeometry
-    from ..snapshots.store import open_dataset
+    from ..snapshots.store import open_datasets
     from .basis import states_from_dataset
 
     cold, seeded, failed = [], [], []
-    src = model.meta.get("dataset", "")
-    train = open_dataset(src) if isinstance(src, str) and os.path.isfile(src) else None
+    src = model.meta.get("dataset", "")  # the training dataset's path, or the paths concatenated
+    paths = [src] if isinstance(src, str) else list(src)
+    train = open_datasets(paths) if paths and all(os.path.isfile(p) for p in paths) else None
     for i in indices:
         k, w, om = (float(ds[c].values[i]) for c in ("kappa", "width", "speed"))
         mat = model.material.replace(kappa=k)

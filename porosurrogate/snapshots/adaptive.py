@@ -87,24 +87,6 @@ class SeedPool:
                              index=campaign.EXTERNAL_SEED)
 
 
-def concat_datasets(parts: list, attrs: dict):
-    """Campaign datasets (one mesh, one FOM) as one, samples renumbered 0..n-1, chains kept distinct."""
-    import xarray as xr
-
-    offset, fixed = 0, []
-    for d in parts:
-        d = d.copy()
-        d["chain"] = d["chain"] + offset
-        offset = int(d["chain"].max()) + 1
-        fixed.append(d)
-    out = xr.concat(fixed, dim="sample", data_vars="minimal", coords="minimal", compat="override",
-                    combine_attrs="override")
-    out = out.assign_coords(sample=np.arange(out.sizes["sample"], dtype=np.int32))
-    out["sample"].attrs.update(units="1", long_name="sample index in the design")
-    out.attrs.update(attrs)
-    return out
-
-
 def run_adaptive(surrogate, model, n: int, out: str, *, qoi="fluid_load_fraction_bs", batch: int = 8,
                  seed_datasets=(), run_dir: str | None = None, resume: bool = False, workers: int = 1,
                  sample_timeout: float | None = None, fields: bool = True, progress: bool = True,
@@ -183,11 +165,7 @@ def run_adaptive(surrogate, model, n: int, out: str, *, qoi="fluid_load_fraction
              "adaptive_batch": np.int32(batch)}
     for p in PARAMETERS:
         attrs[f"bounds_{p}"] = np.array(surrogate.bounds_[p], float)
-    ds = concat_datasets(parts, attrs)
+    ds = store.concat(parts, [f"batch {b}" for b in range(len(parts))], attrs, fields=fields)
     if out is not None:
-        from ..commands.common import atomic_write
-
-        encoding = {k: {"zlib": True, "complevel": 4} for k in ("u", "p", "mesh_nodes", "mesh_cells")
-                    if k in ds.variables}
-        atomic_write(out, lambda tmp: ds.to_netcdf(tmp, engine="netcdf4", format="NETCDF4", encoding=encoding))
+        store.write_dataset(ds, out)
     return ds, current, log

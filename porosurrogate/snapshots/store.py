@@ -296,7 +296,6 @@ def combine(run_dir: str, out: str | None = None, fields: bool | None = None):
         attrs[f"bounds_{name}"] = np.array([lo, hi])
     for k, v in model.attrs().items():
         attrs[k] = np.int32(v) if isinstance(v, (bool, np.bool_)) else v
-    encoding = {}
     if want_fields or info.get("mesh_fingerprint"):
         mesh = model.reference_mesh()
         if info.get("mesh_fingerprint") and info["mesh_fingerprint"] != mesh_fingerprint(mesh):
@@ -326,17 +325,98 @@ def combine(run_dir: str, out: str | None = None, fields: bool | None = None):
             p=(("sample", "vertex"), p, _var_attrs("Pa", "pore pressure at the mesh vertices")),
         )
         coords["component"] = ("component", np.array(["x", "y", "z"]), _var_attrs("1", "Cartesian component"))
-        encoding = {k: {"zlib": True, "complevel": 4} for k in ("u", "p", "mesh_nodes", "mesh_cells")}
     ds = xr.Dataset(data, coords=coords, attrs=attrs)
     if out is not None:
-        from ..commands.common import atomic_write
-
-        def write(tmp):
-            ds.to_netcdf(tmp, engine="netcdf4", format="NETCDF4", encoding=encoding)
-            _umask_mode(tmp)
-
-        atomic_write(out, write)
+        write_dataset(ds, out)
     return ds
+
+
+FIELD_VARIABLES = ("u", "p", "mesh_nodes", "mesh_cells")
+
+
+def write_dataset(ds, path: str) -> None:
+    """Write a campaign dataset as netCDF-4, the fields and mesh compressed (zlib 4), through a
+    temporary name renamed onto ``path``."""
+    from ..commands.common import atomic_write
+
+    encoding = {k: {"zlib": True, "complevel": 4} for k in FIELD_VARIABLES if k in ds.variables}
+    atomic_write(path, lambda tmp: ds.to_netcdf(tmp, engine="netcdf4", format="NETCDF4", encoding=encoding))
+
+
+# attributes that describe how a campaign was run, not what it computed: datasets that differ in
+# them may be concatenated (every other attribute must agree)
+CAMPAIGN_ATTRS = ("created", "package_version", "title", "design_kind", "design_seed", "design_skip", "fields",
+                  "mesh_sha256", "merged_from")
+CAMPAIGN_ATTR_PREFIXES = ("bounds_", "adaptive_")
+
+
+def _same(a, b) -> bool:
+    return np.array_equal(np.ravel(np.asarray(a)), np.ravel(np.asarray(b)))
+
+
+def concat(parts: list, names=None, attrs: dict | None = None, fields: bool = True):
+    """Campaign datasets of one model, mesh level, material and FOM revision as one.
+
+    Samples are renumbered 0..n-1 in the order given, ``seeded_from`` follows its sample, chains
+    stay distinct.  Every attribute but those of ``CAMPAIGN_ATTRS`` / ``CAMPAIGN_ATTR_PREFIXES``
+    must agree (ParameterError naming it and the datasets).  ``fields``: keep the fields, which
+    every part must then have on the same reference mesh (nodes equal to 1e-12 of their size,
+    the same cells; the mesh's SHA-256 may differ in the last bits between numpy builds);
+    False drops them.  The result has the first part's attributes, the design bounds their
+    union, ``merged_from`` (a JSON list: name, samples, design of each part) and ``attrs``
+    on top.  ``names``: the parts' labels in messages and ``merged_from`` (default "dataset i")."""
+    import xarray as xr
+
+    if not parts:
+        raise ParameterError("no datasets to concatenate")
+    names = [f"dataset {i}" for i in range(len(parts))] if names is None else [str(n) for n in names]
+    first = parts[0]
+    for d, name in zip(parts[1:], names[1:]):
+        for key in sorted(set(first.attrs) | set(d.attrs)):
+            if key in CAMPAIGN_ATTRS or key.startswith(CAMPAIGN_ATTR_PREFIXES):
+                continue
+            if key not in first.attrs or key not in d.attrs or not _same(first.attrs[key], d.attrs[key]):
+                raise ParameterError(f"{names[0]} and {name} differ in {key} ({first.attrs.get(key, 'absent')} and "
+                                     f"{d.attrs.get(key, 'absent')}): one dataset holds one model, mesh, material "
+                                     "and FOM revision")
+        if sorted(qoi_names(d)) != sorted(qoi_names(first)):
+            raise ParameterError(f"{names[0]} and {name} have different QoIs")
+    if fields:
+        bare = [n for d, n in zip(parts, names) if "u" not in d.variables]
+        if bare:
+            raise ParameterError(f"{', '.join(bare)} {'has' if len(bare) == 1 else 'have'} no fields (u, p): "
+                                 "leave the fields out (--no-fields)")
+        nodes = first["mesh_nodes"].values
+        for d, name in zip(parts[1:], names[1:]):
+            if (d["mesh_nodes"].shape != nodes.shape or not np.array_equal(d["mesh_cells"].values,
+                                                                            first["mesh_cells"].values)
+                    or np.abs(d["mesh_nodes"].values - nodes).max() > 1e-12 * np.abs(nodes).max()):
+                raise ParameterError(f"{names[0]} and {name} have different reference meshes")
+    fixed, sample_offset, chain_offset = [], 0, 0
+    for d in parts:
+        d = d.drop_vars([v for v in (*FIELD_VARIABLES, "component") if v in d.variables]) if not fields else d.copy()
+        seeded = d["seeded_from"].values
+        d["seeded_from"] = d["seeded_from"].copy(data=np.where(seeded >= 0, seeded + sample_offset, seeded))
+        d["chain"] = d["chain"].copy(data=np.where(d["chain"].values >= 0, d["chain"].values + chain_offset, -1))
+        sample_offset += d.sizes["sample"]
+        chain_offset = max(chain_offset, int(d["chain"].max()) + 1)
+        fixed.append(d.drop_vars("sample"))
+    out = xr.concat(fixed, dim="sample", data_vars="minimal", coords="minimal", compat="override",
+                    combine_attrs="override")
+    out = out.assign_coords(sample=("sample", np.arange(out.sizes["sample"], dtype=np.int32),
+                                    _var_attrs("1", "sample index in the design")))
+    out.attrs = dict(first.attrs, fields=np.int32(bool(fields)))
+    for key in [k for k in first.attrs if k.startswith("bounds_")]:
+        if all(key in d.attrs for d in parts):
+            b = np.array([np.ravel(d.attrs[key]) for d in parts], float)
+            out.attrs[key] = np.array([b[:, 0].min(), b[:, 1].max()])
+    if len(parts) > 1:
+        out.attrs["merged_from"] = json.dumps([
+            {"name": n, "samples": int(d.sizes["sample"]), "design_kind": str(d.attrs.get("design_kind", "")),
+             "design_seed": str(d.attrs.get("design_seed", "")), "design_skip": int(d.attrs.get("design_skip", 0)),
+             "created": str(d.attrs.get("created", ""))} for d, n in zip(parts, names)])
+    out.attrs.update(attrs or {})
+    return out
 
 
 REQUIRED = ("kappa", "width", "speed", "interference", "status", "message", "newton_iterations", "wall_time")
@@ -362,6 +442,17 @@ def open_dataset(path: str):
     if "sample" not in ds.dims:
         raise ParameterError(f"{path} has no 'sample' dimension (schema {SCHEMA_VERSION})")
     return ds
+
+
+def open_datasets(paths):
+    """One dataset from a path or a list of paths (:func:`open_dataset` each, then :func:`concat`
+    in the order given, with the fields)."""
+    if isinstance(paths, str):
+        return open_dataset(paths)
+    paths = [str(p) for p in paths]
+    if len(paths) == 1:
+        return open_dataset(paths[0])
+    return concat([open_dataset(p) for p in paths], paths, attrs={"title": " + ".join(paths)})
 
 
 def qoi_names(ds) -> list[str]:
