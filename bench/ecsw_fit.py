@@ -73,6 +73,7 @@ def baseline_function(rev: str):
     src = subprocess.run(["git", "-C", ROOT, "show", f"{rev}:porosurrogate/rom/ecsw.py"], check=True,
                          capture_output=True, text=True).stdout
     mod = types.ModuleType("ecsw_baseline")
+    src = src.replace("@njit(cache=True)", "@njit")  # numba caches compiled code only for a file on disk
     exec(compile(src, f"ecsw.py@{rev}", "exec"), mod.__dict__)
     return mod.nnls_tolerance
 
