@@ -165,9 +165,9 @@ def train_clustered_rom(dataset, clusters: int = DEFAULT_CLUSTERS, cluster_size:
     for name, v, lo in (("clusters", clusters, 1), ("cluster size", cluster_size, 2), ("workers", workers, 1)):
         if not isinstance(v, (int, np.integer)) or v < lo:
             raise ParameterError(f"{name} = {v!r} is out of range: an integer >= {lo}")
-    paths = isinstance(dataset, (str, list, tuple))
-    ds = open_datasets(dataset) if paths else dataset
-    if workers > 1 and not paths:
+    by_path = isinstance(dataset, (str, list, tuple))
+    ds = open_datasets(dataset) if by_path else dataset
+    if workers > 1 and not by_path:
         raise ParameterError("training on several workers needs the dataset's path, not an open dataset")
     ok, *_ = _training_samples(ds, allow_stale)
     if clusters > ok.size:
