@@ -2,7 +2,7 @@
 POD projection floor, and how many snapshots issue 14's field target would take at that rate.
 
     python bench/rom_learning_curve.py [--train datasets/bearing_train.nc] [--test datasets/bearing_test.nc]
-                                       [--sizes 32,64,128]
+                                       [--sizes 32,64,128] [--every-snapshot]
 
 Each row trains a reduced model with the default settings of ``train_rom`` (since session 40
 128 + 128 modes capped at the snapshots, ECSW 1e-3, film cells exact; the results file's first run
@@ -44,6 +44,8 @@ def main(argv=None):
     ap.add_argument("--train", default=os.path.join(ROOT, "datasets", "bearing_train.nc"))
     ap.add_argument("--test", default=os.path.join(ROOT, "datasets", "bearing_test.nc"))
     ap.add_argument("--sizes", default="32,64,128")
+    ap.add_argument("--every-snapshot", action="store_true",
+                    help="every training snapshot in the basis at every size (the defaults cap it at 128 + 128)")
     args = ap.parse_args(argv)
 
     train, test = open_dataset(args.train), open_dataset(args.test)
@@ -53,7 +55,7 @@ def main(argv=None):
     for n in (int(s) for s in args.sizes.split(",")):
         idx = ok[ok < n]
         t0 = time.perf_counter()
-        rom = train_rom(train, indices=idx, progress=False)
+        rom = train_rom(train, indices=idx, progress=False, size=(idx.size, idx.size) if args.every_snapshot else None)
         offline = time.perf_counter() - t0
         X = states_from_dataset(test, te, rom.length, rom.stress)
         floor = projection_error(rom.V[rom.n_u:, rom.r_u:], X[rom.n_u:])
