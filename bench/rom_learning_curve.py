@@ -6,7 +6,8 @@ POD projection floor, and how many snapshots issue 14's field target would take 
 
 Each row trains a reduced model with the default settings of ``train_rom`` (since session 40
 128 + 128 modes capped at the snapshots, ECSW 1e-3, film cells exact; the results file's first run
-has them, the older runs the defaults of session 17: 60 + 62 modes, ECSW 1e-2) on the converged samples among the leading n points of the Sobol'
+has them, the older runs the defaults of session 17: 60 + 62 modes, ECSW 1e-2; ``--every-snapshot``:
+n + n modes at every n, past the default cap) on the converged samples among the leading n points of the Sobol'
 training design (each power-of-two prefix of a scrambled Sobol' sequence is a balanced design),
 solves every converged test point, and prints the relative l2 error of the pressure field
 (median / max over the answered points), the POD floor of the same basis (the test fields'
