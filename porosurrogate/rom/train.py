@@ -102,6 +102,10 @@ def train_rom(dataset, tol: float | None = DEFAULT_TOL, size=None, hyper: bool =
     n_u = ref.space.n_u
     if X.shape[0] != ref.n_dofs:
         raise ParameterError(f"the dataset's fields have {X.shape[0]} DOFs, the {level} mesh {ref.n_dofs}")
+    on_fixed, largest = (float(np.abs(X[ref.fixed]).max()) if ref.fixed.size else 0.0), float(np.abs(X).max())
+    if on_fixed > 1e-10 * largest:
+        raise ParameterError(f"the dataset's fields do not vanish on the constrained DOFs ({on_fixed:.2e} "
+                             f"nondimensional, largest value {largest:.2e})")
     su = sp = size
     if isinstance(size, (tuple, list)):
         su, sp = size
@@ -121,10 +125,6 @@ def train_rom(dataset, tol: float | None = DEFAULT_TOL, size=None, hyper: bool =
     V = np.zeros((ref.n_dofs, ru + rp))
     V[:n_u, :ru] = Vu
     V[n_u:, ru:] = Vp
-    on_fixed, largest = (float(np.abs(X[ref.fixed]).max()) if ref.fixed.size else 0.0), float(np.abs(X).max())
-    if on_fixed > 1e-10 * largest:
-        raise ParameterError(f"the dataset's fields do not vanish on the constrained DOFs ({on_fixed:.2e} "
-                             f"nondimensional, largest value {largest:.2e})")
     # the snapshots vanish on the constrained DOFs, so their POD modes do in exact arithmetic; the SVD
     # leaves round-off there that grows in the trailing modes (~eps ||X|| / s_i: 5e-10 at 254 modes
     # of 254 snapshots), and those rows are set to zero; dirichlet_max records the largest before
