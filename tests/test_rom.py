@@ -142,6 +142,69 @@ def _exact_cells(rom, k, w, om, q):
     return op.element_contributions("cells", op.state(q)).sum(axis=0)
 
 
+def _all_cells_operator(rom, k, w, om):
+    """(SampledBearing over every cell, its local basis) at a parameter point."""
+    from porosurrogate.rom.sampled import SampledBearing
+
+    _exact_cells(rom, k, w, om, rom.arrays["train_q"][0])  # fills the cache
+    data = rom.__dict__["_test_all_cells"]["data"]
+    sb = SampledBearing(data, rom.material.replace(kappa=k), BearingGeometry(width=w, speed=om,
+                                                                            interference=rom.interference),
+                        rom.options, w)
+    return sb, rom.V[sb.space.global_dofs(rom.n_u)]
+
+
+def test_load_gradients_match_central_differences_of_the_reduced_loads(rom, train_ds, few):
+    """rom.goal's forward-difference gradients of the four loads against central differences
+    of rom.qoi.reduced_loads on the whole local state, and the backing fluid load's gradient
+    against its exact coefficients (it is linear in the pressure coordinates)."""
+    from porosurrogate.rom.goal import load_gradients
+    from porosurrogate.rom.qoi import reduced_loads
+
+    k, w, om = (float(train_ds[c].values[few[1]]) for c in ("kappa", "width", "speed"))
+    sb, V = _all_cells_operator(rom, k, w, om)
+    q = rom.arrays["train_q"][1]
+    rows = np.unique(np.concatenate([sb.local_dofs(n).ravel() for n in ("film", "contact")]))
+    Q, grad = load_gradients(rom.arrays, rom.r_u, sb, V, rows, q)
+    np.testing.assert_allclose(Q, reduced_loads(rom.arrays, rom.r_u, sb, q, V @ q), rtol=1e-14)
+    h = 1e-7 * np.linalg.norm(q)  # the contact load is stiff: larger central steps are off by 1e-4
+    central = np.stack([(reduced_loads(rom.arrays, rom.r_u, sb, q + h * e, V @ (q + h * e))
+                         - reduced_loads(rom.arrays, rom.r_u, sb, q - h * e, V @ (q - h * e))) / (2 * h)
+                        for e in np.eye(q.size)])
+    scale = np.abs(central).max(axis=0)
+    assert np.all(np.abs(grad - central).max(axis=0) <= 1e-4 * scale)  # the contact load's: ~1e-5
+    a = rom.arrays
+    exact = (a["qoi_backing_p"] * (-a["qoi_backing_normal"][..., 1]) * a["qoi_backing_dx"] * sb.stretch).sum(axis=(1, 2))
+    np.testing.assert_allclose(grad[rom.r_u:, 0], exact, rtol=1e-6, atol=1e-9 * np.abs(exact).max())
+    assert np.all(grad[:rom.r_u, 0] == 0.0) and np.all(grad[rom.r_u:, 1] == 0.0)
+
+
+def test_output_rows_predict_the_loads_change_of_other_weights(rom, train_ds, few):
+    """The loads' rows (rom.goal) are the linearised relative load errors of a weighting: cell
+    weights 1 + 5 % sin(e) move the reduced solution at a training point, and the loads move by
+    -(a . xi - t) max(|Q|, floor) to first order (second-order terms: ~5 % of the change)."""
+    from porosurrogate.rom.goal import FLOOR, state_output_rows
+    from porosurrogate.rom.qoi import LOADS, reduced_loads
+    from porosurrogate.rom.reduced import element_contributions
+    from porosurrogate.rom.train import unreduced, with_cell_weights
+
+    j = 2
+    k, w, om = (float(train_ds[c].values[few[j]]) for c in ("kappa", "width", "speed"))
+    full = unreduced(rom)
+    base = full.solve(k, w, om, start=j)
+    sb, V = _all_cells_operator(rom, k, w, om)
+    q = base.q
+    G = element_contributions(sb, V, "cells", V @ q)
+    a, t, _ = state_output_rows(sb, V, rom.r_u, rom.arrays, q, G)
+    xi = 1.0 + 0.05 * np.sin(np.arange(G.shape[0]))
+    moved = with_cell_weights(full, xi).solve(k, w, om, start=j)
+    Q = reduced_loads(rom.arrays, rom.r_u, sb, q, V @ q)
+    predicted = -(a @ xi - t) * np.maximum(np.abs(Q), FLOOR * abs(Q[2] + Q[3]))  # nondimensional, half width
+    actual = np.array([moved.qoi[n] - base.qoi[n] for n in LOADS]) / (2.0 * sb.scales.force)
+    assert np.all(np.abs(actual) > 1e-9 * np.abs(Q))  # the weights do move every load
+    np.testing.assert_allclose(actual, predicted, rtol=0.1)
+
+
 def test_all_snapshots_in_basis_reproduce_a_training_sample(train_ds, few):
     """Every snapshot in the basis, no hyper-reduction: the reduced solve at a training point,
     started from another training sample, lands on the stored solution."""
@@ -468,7 +531,8 @@ def test_train_rom_help_states_the_model_defaults(capsys):
     """The parser is built without importing the reduced model (every command builds it), so its
     help text states the defaults as literals: they must be the ones ``train_rom`` uses."""
     from porosurrogate.cli import main
-    from porosurrogate.rom.model import DEFAULT_BAND_WEIGHT, DEFAULT_ECSW_TOL, DEFAULT_EXACT_FILM_CELLS, DEFAULT_SIZE
+    from porosurrogate.rom.model import (DEFAULT_BAND_WEIGHT, DEFAULT_ECSW_TOL, DEFAULT_EXACT_FILM_CELLS,
+                                         DEFAULT_OUTPUT_WEIGHT, DEFAULT_SIZE)
 
     with pytest.raises(SystemExit):
         main(["train-rom", "--help"])
@@ -477,6 +541,7 @@ def test_train_rom_help_states_the_model_defaults(capsys):
     assert f"(default {DEFAULT_BAND_WEIGHT:g};" in text
     assert f"ECSW fit tolerance (default {DEFAULT_ECSW_TOL:.0e},".replace("e-0", "e-") in text
     assert f"others (default: {'on' if DEFAULT_EXACT_FILM_CELLS else 'off'})" in text
+    assert f"training states (default {DEFAULT_OUTPUT_WEIGHT:g};" in text
     from porosurrogate.rom.clustered import DEFAULT_CLUSTER_ECSW_TOL, DEFAULT_CLUSTER_SIZE
 
     assert DEFAULT_CLUSTER_ECSW_TOL == DEFAULT_ECSW_TOL  # the help states one default for both

@@ -26,6 +26,9 @@ def add_arguments(p):
     p.add_argument("--no-hyper", action="store_true", help="no hyper-reduction: every cell with weight 1 (slow)")
     p.add_argument("--ecsw-tol", type=float, default=None,
                    help="ECSW fit tolerance (default 1e-3, the same with --clusters)")
+    p.add_argument("--ecsw-output-weight", type=float, default=None, metavar="BETA",
+                   help="weight of the four loads' rows in the ECSW fit, their linearised relative errors at "
+                        "the training states (default 1; 0 = fit the residual only)")
     p.add_argument("--exact-film-cells", action=argparse.BooleanOptionalAction, default=None,
                    help="the cells under the film zone keep weight 1, ECSW fits the others "
                         "(default: on)")
@@ -40,7 +43,7 @@ def add_arguments(p):
 
 
 def run(args) -> int:
-    from ..rom.model import DEFAULT_BAND_WEIGHT, DEFAULT_ECSW_TOL
+    from ..rom.model import DEFAULT_BAND_WEIGHT, DEFAULT_ECSW_TOL, DEFAULT_OUTPUT_WEIGHT
     from ..rom.train import train_rom
 
     tol = args.tol
@@ -61,6 +64,9 @@ def run(args) -> int:
     etol = DEFAULT_ECSW_TOL if args.ecsw_tol is None else args.ecsw_tol
     if not (math.isfinite(etol) and 0.0 < etol < 1.0):
         raise ParameterError(f"--ecsw-tol = {etol} is out of range: allowed (0, 1)")
+    ow = DEFAULT_OUTPUT_WEIGHT if args.ecsw_output_weight is None else args.ecsw_output_weight
+    if not (math.isfinite(ow) and ow >= 0.0):
+        raise ParameterError(f"--ecsw-output-weight = {ow} is out of range: allowed [0, inf)")
     if not args.out.endswith(".nc"):
         raise ParameterError(f"--out {args.out!r} must name a netCDF file (.nc)")
     if args.clusters is None:
@@ -68,9 +74,10 @@ def run(args) -> int:
             if getattr(args, flag) not in (None, 1):
                 raise ParameterError(f"--{flag.replace('_', '-')} is only used with --clusters")
         rom = train_rom(args.dataset, tol=tol, size=size, hyper=not args.no_hyper, progress=not args.quiet,
-                        ecsw_tol=etol, band_weight=bw, exact_film_cells=args.exact_film_cells is not False)
+                        ecsw_tol=etol, band_weight=bw, exact_film_cells=args.exact_film_cells is not False,
+                        output_weight=ow)
     else:
-        return _run_clustered(args, bw)
+        return _run_clustered(args, bw, ow)
     rom.save(args.out)
     if args.plot:
         from ..rom.plots import plot_singular_values
@@ -92,7 +99,7 @@ def run(args) -> int:
     return 0
 
 
-def _run_clustered(args, band_weight) -> int:
+def _run_clustered(args, band_weight, output_weight) -> int:
     from ..rom.clustered import DEFAULT_CLUSTER_ECSW_TOL, DEFAULT_CLUSTER_SIZE, train_clustered_rom
 
     if args.tol is not None or args.size is not None:
@@ -102,7 +109,7 @@ def _run_clustered(args, band_weight) -> int:
     etol = DEFAULT_CLUSTER_ECSW_TOL if args.ecsw_tol is None else args.ecsw_tol
     rom = train_clustered_rom(args.dataset, clusters=args.clusters, cluster_size=K, hyper=not args.no_hyper,
                               ecsw_tol=etol, workers=args.workers, progress=not args.quiet, band_weight=band_weight,
-                              exact_film_cells=args.exact_film_cells is not False)
+                              exact_film_cells=args.exact_film_cells is not False, output_weight=output_weight)
     rom.save(args.out)
     if args.plot:
         from ..rom.plots import plot_singular_values

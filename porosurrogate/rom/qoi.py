@@ -63,19 +63,47 @@ def surface_tensors(model, Vu: np.ndarray, Vp: np.ndarray) -> dict:
 
 
 def _surface_loads(arrays, name, qu, qp, s, moduli_model, alpha):
-    """(solid, fluid, total) integrals over a surface, nondimensional, half width (as fom.qoi)."""
-    g = np.tensordot(qu, arrays[f"qoi_{name}_grad"], axes=(0, 0))  # (i, j, F, Q)
-    g[:, 2] /= s
-    F = (np.eye(3)[:, :, None, None] + g).transpose(2, 3, 0, 1)
+    """(solid, fluid, total) integrals over a surface, nondimensional, half width (as fom.qoi).
+    ``qu`` (r_u,) or a batch (B, r_u), ``qp`` likewise: batched arguments give (B,) integrals
+    (``rom.goal``'s differences)."""
+    g = np.tensordot(qu, arrays[f"qoi_{name}_grad"], axes=(-1, 0))  # (.., i, j, F, Q)
+    g[..., 2, :, :] /= s
+    F = np.eye(3)[:, :, None, None] + g
+    F = np.moveaxis(F, (-4, -3), (-2, -1))  # (.., F, Q, i, j)
     Ps, J, FiT = _effective_piola(moduli_model, F)
     N = arrays[f"qoi_{name}_normal"]
-    pq = np.tensordot(qp, arrays[f"qoi_{name}_p"], axes=(0, 0))
+    pq = np.tensordot(qp, arrays[f"qoi_{name}_p"], axes=(-1, 0))  # (.., F, Q)
     dx = arrays[f"qoi_{name}_dx"] * s
-    solid = (np.einsum("fqij,fqj->fqi", Ps, N)[..., 1] * dx).sum()
-    fluid = (pq * (-N[..., 1]) * dx).sum()
-    PN = np.einsum("fqij,fqj->fqi", Ps - alpha * (pq * J)[..., None, None] * FiT, N)
-    total = (PN[..., 1] * dx).sum()
+    solid = (np.einsum("...fqij,fqj->...fqi", Ps, N)[..., 1] * dx).sum(axis=(-2, -1))
+    fluid = (pq * (-N[..., 1]) * dx).sum(axis=(-2, -1))
+    PN = np.einsum("...fqij,fqj->...fqi", Ps - alpha * (pq * J)[..., None, None] * FiT, N)
+    total = (PN[..., 1] * dx).sum(axis=(-2, -1))
     return solid, fluid, total
+
+
+def _lubricated_loads(sampled, x_loc):
+    """(film load, contact load, gap at the contact quadrature points) on the lubricating
+    surface's sampled facets, nondimensional, half width (as fom.qoi)."""
+    cs = sampled.contact_surface
+    h = sampled.contact.gap(x_loc)
+    solid = (sampled.law(h)[0] * cs.dA).sum()
+    S = sampled.film_surface
+    _, _, nda = S.deformed_area_vector(x_loc)
+    fluid = (S.wref[None, :] * S.pressure_at(x_loc) * nda[..., 1]).sum()
+    return fluid, solid, h
+
+
+LOADS = ("fluid_load_bs", "solid_load_bs", "fluid_load_ls", "solid_load_ls")
+
+
+def reduced_loads(arrays, r_u: int, sampled, q: np.ndarray, x_loc: np.ndarray) -> np.ndarray:
+    """The four :data:`LOADS` (nondimensional, half width) at the reduced coordinates q, x_loc =
+    V_loc q (only its rows on the film and contact facets are read)."""
+    mm = SimpleNamespace(scales=sampled.scales, material=sampled.material)
+    solid_bs, fluid_bs, _ = _surface_loads(arrays, "backing", q[:r_u], q[r_u:], sampled.stretch, mm,
+                                           sampled.material.alpha)
+    fluid_ls, solid_ls, _ = _lubricated_loads(sampled, x_loc)
+    return np.array([fluid_bs, solid_bs, fluid_ls, solid_ls])
 
 
 def reduced_qoi(rom, sampled, q: np.ndarray, x_loc: np.ndarray) -> dict:
@@ -90,13 +118,7 @@ def reduced_qoi(rom, sampled, q: np.ndarray, x_loc: np.ndarray) -> dict:
     alpha = sampled.material.alpha
     solid_bs, fluid_bs, total_bs = _surface_loads(a, "backing", qu, qp, s, mm, alpha)
     cuts = sum(_surface_loads(a, k, qu, qp, s, mm, alpha)[2] for k in ("inflow", "outflow"))
-    cs = sampled.contact_surface
-    h = sampled.contact.gap(x_loc)
-    pc = sampled.law(h)[0]
-    solid_ls = (pc * cs.dA).sum()
-    S = sampled.film_surface
-    _, _, nda = S.deformed_area_vector(x_loc)
-    fluid_ls = (S.wref[None, :] * S.pressure_at(x_loc) * nda[..., 1]).sum()
+    fluid_ls, solid_ls, h = _lubricated_loads(sampled, x_loc)
     wall = fluid_ls + solid_ls
     fbr = abs(wall - (total_bs + cuts)) / max(abs(wall), 1e-300)
     p = a["Vp_vertices"] @ qp

@@ -67,9 +67,10 @@ class ReducedOperator:
             return t.local(x, None, w, want_matrix)
         return t.local(x, act, w, want_matrix)
 
-    def evaluate(self, q: np.ndarray, want_matrix: bool = True):
-        """(r^, K^ or None) at the reduced coordinates q."""
-        return self._summed(self.evaluate_terms(q, list(self.weights), want_matrix), want_matrix)
+    def evaluate(self, q: np.ndarray, want_matrix: bool = True, lagged_single: bool = False):
+        """(r^, K^ or None) at the reduced coordinates q (``lagged_single``: as in
+        :meth:`evaluate_terms`)."""
+        return self._summed(self.evaluate_terms(q, list(self.weights), want_matrix, lagged_single), want_matrix)
 
     def evaluate_terms(self, q: np.ndarray, names, want_matrix: bool = True, lagged_single: bool = False) -> dict:
         """{term: (r^_term, K^_term or None)} of the named terms at q (the reduced solver

@@ -11,8 +11,10 @@ import numpy as np
 from ..params import BearingGeometry, Material, ParameterError
 from .basis import pod, projection_error, states_from_dataset
 from .ecsw import NormalEquations, nnls_gram
-from .model import (DEFAULT_BAND_WEIGHT, DEFAULT_ECSW_TOL, DEFAULT_EXACT_FILM_CELLS, DEFAULT_SIZE, DEFAULT_TOL,
-                    ReducedModel, scaled_parameters)
+from .goal import state_output_rows
+from .model import (DEFAULT_BAND_WEIGHT, DEFAULT_ECSW_TOL, DEFAULT_EXACT_FILM_CELLS, DEFAULT_OUTPUT_WEIGHT,
+                    DEFAULT_SIZE, DEFAULT_TOL, ReducedModel, scaled_parameters)
+from .qoi import LOADS, surface_tensors
 from .reduced import element_contributions
 from .sampled import W_REF, SampledBearing, extract
 
@@ -58,7 +60,8 @@ def train_rom(dataset, tol: float | None = DEFAULT_TOL, size=None, hyper: bool =
               ecsw_tol: float = DEFAULT_ECSW_TOL, allow_stale: bool = False, indicator_vertices: int = 40,
               vm_per_state: int = 4, perturbation: float = 0.25, max_active: int | None = None,
               indices=None, max_rows: int = 9000, ecsw_checkpoints=(), band_weight: float = DEFAULT_BAND_WEIGHT,
-              exact_film_cells: bool = DEFAULT_EXACT_FILM_CELLS) -> ReducedModel:
+              exact_film_cells: bool = DEFAULT_EXACT_FILM_CELLS,
+              output_weight: float = DEFAULT_OUTPUT_WEIGHT) -> ReducedModel:
     """Train a reduced model on the converged samples of a snapshot dataset (an xarray
     Dataset from ``snapshots.store.open_dataset``, its path, or a list of paths of campaigns
     to concatenate: ``snapshots.store.concat``).
@@ -72,7 +75,9 @@ def train_rom(dataset, tol: float | None = DEFAULT_TOL, size=None, hyper: bool =
     samples as ``max_rows`` (rows of the NNLS system, r per state) allows, the state a
     fraction ``perturbation`` of the way to its nearest neighbour's (an off-manifold state
     like a Newton iterate).  ``exact_film_cells``: the cells with a vertex on the film zone
-    keep weight 1 and ECSW fits the others (:func:`film_cells`)."""
+    keep weight 1 and ECSW fits the others (:func:`film_cells`).  ``output_weight``: the weight
+    beta of the four loads' rows in the ECSW system (``rom.goal``; 0: residual rows only); the
+    residual budget ``ecsw_tol`` times the residual rows' norm is shared by both kinds."""
     from ..fom.bearing import BearingModel
     from ..fom.qoi import cell_fields
     from ..snapshots.store import open_datasets
@@ -138,6 +143,9 @@ def train_rom(dataset, tol: float | None = DEFAULT_TOL, size=None, hyper: bool =
     off_load = max(float((ref.law(ref.contact.gap(X[:, j]))[0][off] * ref.ls.dA[off]).sum()) for j in range(X.shape[1]))
     n_cells = ref.space.n_elements
     data_all = extract(ref, np.arange(n_cells), np.arange(ref.film_surface.n_facets), band)
+    qoi_tensors = surface_tensors(ref, Vu, Vp)
+    goal = hyper and output_weight > 0
+    goal_rows, goal_targets, all_bases = [], [], None
     k = np.asarray(ds["kappa"].values, float)
     w = np.asarray(ds["width"].values, float)
     om = np.asarray(ds["speed"].values, float)
@@ -173,6 +181,12 @@ def train_rom(dataset, tol: float | None = DEFAULT_TOL, size=None, hyper: bool =
                 nb = np.linalg.norm(bb)
                 scale = 1.0 / nb if nb > 0 else 0.0
                 system.add_rows(Gb * scale, bb * scale)
+            if goal and q is states[0]:
+                # the loads' rows (rom.goal) at the converged state, from its unreduced tangent
+                a, t, all_bases = state_output_rows(sb, Vl, ru, qoi_tensors, q, Gi, all_bases)
+                system.add_rows(output_weight * a, output_weight * t)
+                goal_rows.append(a)
+                goal_targets.append(t)
         # von Mises peaks of the true state; residual of the projected state per vertex
         xtrue = X[g, j]
         _, vm = cell_fields(sb, xtrue)
@@ -204,13 +218,22 @@ def train_rom(dataset, tol: float | None = DEFAULT_TOL, size=None, hyper: bool =
         t0 = time.perf_counter()
         ckpt = {float(c): None for c in ecsw_checkpoints if c > ecsw_tol}
         exact = film_cells(ref) if exact_film_cells else np.zeros(0, int)
-        xi, rel = nnls_gram(system.gram(), system.c, system.bb, ecsw_tol, max_active=max_active, progress=prog,
-                            checkpoints=ckpt, fixed=exact)
+        # the loads' rows share the residual rows' budget: ||G xi - b|| <= ecsw_tol ||b_residual||
+        bb_out = output_weight ** 2 * sum(float(t @ t) for t in goal_targets)
+        share = np.sqrt((system.bb - bb_out) / system.bb) if system.bb > 0 else 1.0
+        xi, rel = nnls_gram(system.gram(), system.c, system.bb, ecsw_tol * share, max_active=max_active,
+                            progress=prog, checkpoints=ckpt, fixed=exact)
         if bar is not None:
             bar.close()
-        ecsw_info = {"tolerance": ecsw_tol, "residual": rel, "states": len(ok) + len(pert),
+        ecsw_info = {"tolerance": ecsw_tol, "residual": rel / share, "states": len(ok) + len(pert),
                      "perturbed_states": len(pert), "exact_film_cells": int(exact.size),
-                     "rows": system.rows, "seconds": time.perf_counter() - t0}
+                     "rows": system.rows, "seconds": time.perf_counter() - t0, "output_weight": float(output_weight)}
+        if goal:
+            err = np.abs(np.stack([a @ xi - t for a, t in zip(goal_rows, goal_targets)]))  # (states, 4)
+            ecsw_info["output_rows"] = int(err.size)
+            ecsw_info["output_error"] = {"median": np.median(err, axis=0).tolist(), "max": err.max(axis=0).tolist(),
+                                         "loads": list(LOADS)}
+        del goal_rows
         del system
     else:
         xi = np.ones(n_cells)
@@ -226,10 +249,8 @@ def train_rom(dataset, tol: float | None = DEFAULT_TOL, size=None, hyper: bool =
     data["contact_weight"] = np.ones(band.size)
     ind_dofs = np.concatenate([(3 * ind_v[:, None] + np.arange(3)).ravel(), n_u + ind_v])
     ind_dofs = np.setdiff1d(ind_dofs, ref.fixed)
-    from .qoi import surface_tensors
-
     arrays = {f"s_{key}": val for key, val in data.items()}
-    arrays.update(surface_tensors(ref, Vu, Vp))
+    arrays.update(qoi_tensors)
     P = ref.mesh.p
     arrays.update({
         "V": V, "sv_u": sv_u, "sv_p": sv_p, "train_q": np.ascontiguousarray(Qt),
