@@ -7,16 +7,18 @@ cell, weight 1, and the surface terms), weights xi change the reduced residual b
     dr = sum_e (xi_e - 1) g_e,       g_e = V_e^T r_e(V_e q_s)   (the ECSW system's columns),
 
 the reduced solution by dq ~ -K_s^-1 dr, and a load Q_k by dQ_k ~ -z_k . dr, with the adjoint
-z_k = K_s^-T dQ_k/dq.  So a row a_k with entries a_{k,e} = z_k . g_e / |Q_k| and the target
-sum_e a_{k,e} has the residual a_k . xi - sum_e a_{k,e} = the linearised relative error of Q_k
-that the weights cause.  Appended to the residual rows (with a weight beta), they make the
+z_k = K_s^-T dQ_k/dq.  So a row a_k with entries a_{k,e} = z_k . g_e / max(|Q_k|, floor) and the
+target sum_e a_{k,e} has the residual a_k . xi - sum_e a_{k,e} = the linearised relative error of
+Q_k that the weights cause (the floor, 1 % of the lubricating surface's load, keeps a load near
+zero from dominating).  Appended to the residual rows (with a weight beta), they make the
 NNLS fit the four loads of :data:`rom.qoi.LOADS` at every training state as well as the
 residual: the goal-oriented reading of ECSW (Yano & Patera's empirical quadrature with output
 constraints imposes the same functionals as constraints; docs/rom.md, section 3).
 
-The loads' gradients dQ_k/dq are central differences of the loads of
-:func:`rom.qoi.reduced_loads`: the backing surface's from the precomputed per-mode surface
-tensors (batched), the lubricating surface's from V q on the film and contact DOFs.
+The loads' gradients dQ_k/dq are forward differences of :func:`rom.qoi.reduced_loads`: the
+backing surface's loads from the precomputed per-mode surface tensors (batched), the lubricating
+surface's from V q on the film and contact DOFs.  A state costs one unreduced tangent (~0.6 s
+at r = 256 on the coarse mesh's 7440 cells) and the differences (~0.2 s).
 """
 
 from __future__ import annotations
@@ -28,16 +30,17 @@ import numpy as np
 from .qoi import _lubricated_loads, _surface_loads, reduced_loads
 from .reduced import ReducedOperator
 
-FLOOR = 0.01  # a load's row is scaled by 1 / max(|Q_k|, FLOOR |lubricating-surface load|)
+FLOOR = 0.01  # a load's row is scaled by 1 / max(|Q_k|, FLOOR |Q_LS,fluid + Q_LS,solid|)
 
 
 def load_gradients(arrays, r_u: int, sampled, V_loc: np.ndarray, surface_rows: np.ndarray, q: np.ndarray,
                    step: float = 1e-8):
     """(Q (4,), dQ/dq (r, 4)): the loads of :func:`rom.qoi.reduced_loads` and their gradients
     by forward differences of step h = ``step`` max(|q|, 1) (relative error ~1e-5 for the stiff
-    penalty contact's load, less for the others: the rows weight the fit, a few digits do).  The backing surface's loads are differenced in one
-    batched evaluation per block; the lubricating surface's one direction at a time, with only
-    the rows ``surface_rows`` of V_loc q (the film and contact DOFs) formed."""
+    penalty contact's load, less for the others: the rows weight the fit, a few digits do).
+    The backing surface's loads are differenced in one batched evaluation per block; the
+    lubricating surface's one direction at a time, with only the rows ``surface_rows`` of
+    V_loc q (the film and contact DOFs) formed."""
     Q = reduced_loads(arrays, r_u, sampled, q, V_loc @ q)
     h = step * max(float(np.linalg.norm(q)), 1.0)
     mm = SimpleNamespace(scales=sampled.scales, material=sampled.material)
