@@ -24,9 +24,11 @@ DEFAULT_TOL = None  # POD truncation by energy: off by default (the default is D
 DEFAULT_SIZE = (128, 128)  # modes (u, p), capped at the number of snapshots: every snapshot of the 128
 # coarse training samples.  Against 60 + 62 modes the test medians fall 2-6x (p 3.45 -> 1.64 %, docs/rom.md, 7)
 DEFAULT_ECSW_TOL = 1e-3  # relative residual of the ECSW fit: at 128 + 128 modes 1e-2 / 3e-3 / 1e-3 give
-# 1976 / 2721 / 3398 cells and p errors 2.80 / 1.82 / 1.58 % (median, coarse test set; docs/rom.md, 7)
+# 1976 / 2721 / 3398 cells and p errors 2.80 / 1.82 / 1.58 % (median, coarse test set, residual rows only;
+# with the loads' rows 3468 cells at 1e-3; docs/rom.md, 7)
 DEFAULT_EXACT_FILM_CELLS = True  # the cells under the film zone keep weight 1 (docs/rom.md, 3)
-DEFAULT_OUTPUT_WEIGHT = 1.0  # weight of the loads' rows in the ECSW fit (rom.goal; docs/rom.md, 3)
+DEFAULT_OUTPUT_WEIGHT = 1.0  # weight of the loads' rows in the ECSW fit (rom.goal; docs/rom.md, 3): at 128 + 128
+# modes the hyper-reduction increments of the loads' medians halve (docs/experiments.md, session 45)
 DEFAULT_BAND_WEIGHT = 30.0  # weight of the contact band's displacement in the POD inner product
 PARAMS = ("kappa", "width", "speed")
 QOI_MAIN = ("fluid_load_bs", "solid_load_bs", "fluid_load_ls", "solid_load_ls", "total_load", "peak_pressure")
