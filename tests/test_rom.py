@@ -532,7 +532,7 @@ def test_train_rom_help_states_the_model_defaults(capsys):
     help text states the defaults as literals: they must be the ones ``train_rom`` uses."""
     from porosurrogate.cli import main
     from porosurrogate.rom.model import (DEFAULT_BAND_WEIGHT, DEFAULT_ECSW_TOL, DEFAULT_EXACT_FILM_CELLS,
-                                         DEFAULT_OUTPUT_WEIGHT, DEFAULT_SIZE)
+                                         DEFAULT_OUTPUT_MIDPOINTS, DEFAULT_OUTPUT_WEIGHT, DEFAULT_SIZE)
 
     with pytest.raises(SystemExit):
         main(["train-rom", "--help"])
@@ -542,6 +542,7 @@ def test_train_rom_help_states_the_model_defaults(capsys):
     assert f"ECSW fit tolerance (default {DEFAULT_ECSW_TOL:.0e},".replace("e-0", "e-") in text
     assert f"others (default: {'on' if DEFAULT_EXACT_FILM_CELLS else 'off'})" in text
     assert f"training states (default {DEFAULT_OUTPUT_WEIGHT:g};" in text
+    assert f"nearest neighbour (default: {'on' if DEFAULT_OUTPUT_MIDPOINTS else 'off'})" in text
     from porosurrogate.rom.clustered import DEFAULT_CLUSTER_ECSW_TOL, DEFAULT_CLUSTER_SIZE
 
     assert DEFAULT_CLUSTER_ECSW_TOL == DEFAULT_ECSW_TOL  # the help states one default for both

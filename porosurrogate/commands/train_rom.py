@@ -29,6 +29,9 @@ def add_arguments(p):
     p.add_argument("--ecsw-output-weight", type=float, default=None, metavar="BETA",
                    help="weight of the four loads' rows in the ECSW fit, their linearised relative errors at "
                         "the training states (default 1; 0 = fit the residual only)")
+    p.add_argument("--ecsw-output-midpoints", action=argparse.BooleanOptionalAction, default=None,
+                   help="the loads' rows also at the midpoint of each training sample and its nearest "
+                        "neighbour (default: on)")
     p.add_argument("--exact-film-cells", action=argparse.BooleanOptionalAction, default=None,
                    help="the cells under the film zone keep weight 1, ECSW fits the others "
                         "(default: on)")
@@ -75,7 +78,7 @@ def run(args) -> int:
                 raise ParameterError(f"--{flag.replace('_', '-')} is only used with --clusters")
         rom = train_rom(args.dataset, tol=tol, size=size, hyper=not args.no_hyper, progress=not args.quiet,
                         ecsw_tol=etol, band_weight=bw, exact_film_cells=args.exact_film_cells is not False,
-                        output_weight=ow)
+                        output_weight=ow, output_midpoints=args.ecsw_output_midpoints is not False)
     else:
         return _run_clustered(args, bw, ow)
     rom.save(args.out)
@@ -109,7 +112,8 @@ def _run_clustered(args, band_weight, output_weight) -> int:
     etol = DEFAULT_CLUSTER_ECSW_TOL if args.ecsw_tol is None else args.ecsw_tol
     rom = train_clustered_rom(args.dataset, clusters=args.clusters, cluster_size=K, hyper=not args.no_hyper,
                               ecsw_tol=etol, workers=args.workers, progress=not args.quiet, band_weight=band_weight,
-                              exact_film_cells=args.exact_film_cells is not False, output_weight=output_weight)
+                              exact_film_cells=args.exact_film_cells is not False, output_weight=output_weight,
+                              output_midpoints=args.ecsw_output_midpoints is not False)
     rom.save(args.out)
     if args.plot:
         from ..rom.plots import plot_singular_values

@@ -29,6 +29,7 @@ DEFAULT_ECSW_TOL = 1e-3  # relative residual of the ECSW fit: at 128 + 128 modes
 DEFAULT_EXACT_FILM_CELLS = True  # the cells under the film zone keep weight 1 (docs/rom.md, 3)
 DEFAULT_OUTPUT_WEIGHT = 1.0  # weight of the loads' rows in the ECSW fit (rom.goal; docs/rom.md, 3): at 128 + 128
 # modes the hyper-reduction increments of the loads' medians halve (docs/experiments.md, session 45)
+DEFAULT_OUTPUT_MIDPOINTS = True  # and at the midpoints of neighbouring samples: they halve again (same section)
 DEFAULT_BAND_WEIGHT = 30.0  # weight of the contact band's displacement in the POD inner product
 PARAMS = ("kappa", "width", "speed")
 QOI_MAIN = ("fluid_load_bs", "solid_load_bs", "fluid_load_ls", "solid_load_ls", "total_load", "peak_pressure")

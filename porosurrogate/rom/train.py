@@ -12,8 +12,8 @@ from ..params import BearingGeometry, Material, ParameterError
 from .basis import pod, projection_error, states_from_dataset
 from .ecsw import NormalEquations, nnls_gram
 from .goal import state_output_rows
-from .model import (DEFAULT_BAND_WEIGHT, DEFAULT_ECSW_TOL, DEFAULT_EXACT_FILM_CELLS, DEFAULT_OUTPUT_WEIGHT,
-                    DEFAULT_SIZE, DEFAULT_TOL, ReducedModel, scaled_parameters)
+from .model import (DEFAULT_BAND_WEIGHT, DEFAULT_ECSW_TOL, DEFAULT_EXACT_FILM_CELLS, DEFAULT_OUTPUT_MIDPOINTS,
+                    DEFAULT_OUTPUT_WEIGHT, DEFAULT_SIZE, DEFAULT_TOL, ReducedModel, scaled_parameters)
 from .qoi import LOADS, surface_tensors
 from .reduced import element_contributions
 from .sampled import W_REF, SampledBearing, extract
@@ -61,7 +61,8 @@ def train_rom(dataset, tol: float | None = DEFAULT_TOL, size=None, hyper: bool =
               vm_per_state: int = 4, perturbation: float = 0.25, max_active: int | None = None,
               indices=None, max_rows: int = 9000, ecsw_checkpoints=(), band_weight: float = DEFAULT_BAND_WEIGHT,
               exact_film_cells: bool = DEFAULT_EXACT_FILM_CELLS,
-              output_weight: float = DEFAULT_OUTPUT_WEIGHT) -> ReducedModel:
+              output_weight: float = DEFAULT_OUTPUT_WEIGHT,
+              output_midpoints: bool = DEFAULT_OUTPUT_MIDPOINTS) -> ReducedModel:
     """Train a reduced model on the converged samples of a snapshot dataset (an xarray
     Dataset from ``snapshots.store.open_dataset``, its path, or a list of paths of campaigns
     to concatenate: ``snapshots.store.concat``).
@@ -77,7 +78,10 @@ def train_rom(dataset, tol: float | None = DEFAULT_TOL, size=None, hyper: bool =
     like a Newton iterate).  ``exact_film_cells``: the cells with a vertex on the film zone
     keep weight 1 and ECSW fits the others (:func:`film_cells`).  ``output_weight``: the weight
     beta of the four loads' rows in the ECSW system (``rom.goal``; 0: residual rows only); the
-    residual budget ``ecsw_tol`` times the residual rows' norm is shared by both kinds."""
+    residual budget ``ecsw_tol`` times the residual rows' norm is shared by both kinds.
+    ``output_midpoints``: the loads' rows also at each sample's midpoint with its nearest
+    neighbour (the mean of the two states at the midpoint of their scaled parameters), so the
+    fit sees states between the training points as well."""
     from ..fom.bearing import BearingModel
     from ..fom.qoi import cell_fields
     from ..snapshots.store import open_datasets
@@ -187,6 +191,13 @@ def train_rom(dataset, tol: float | None = DEFAULT_TOL, size=None, hyper: bool =
                 system.add_rows(output_weight * a, output_weight * t)
                 goal_rows.append(a)
                 goal_targets.append(t)
+                if output_midpoints and nn != j:
+                    a, t, all_bases = _midpoint_rows(data_all, mat, interference, ref.options, Vl, ru, qoi_tensors,
+                                                     (k[i], w[i], om[i]), (k[ok[nn]], w[ok[nn]], om[ok[nn]]),
+                                                     0.5 * (Qt[j] + Qt[nn]), all_bases)
+                    system.add_rows(output_weight * a, output_weight * t)
+                    goal_rows.append(a)
+                    goal_targets.append(t)
         # von Mises peaks of the true state; residual of the projected state per vertex
         xtrue = X[g, j]
         _, vm = cell_fields(sb, xtrue)
@@ -231,6 +242,7 @@ def train_rom(dataset, tol: float | None = DEFAULT_TOL, size=None, hyper: bool =
         if goal:
             err = np.abs(np.stack([a @ xi - t for a, t in zip(goal_rows, goal_targets)]))  # (states, 4)
             ecsw_info["output_rows"] = int(err.size)
+            ecsw_info["output_midpoints"] = bool(output_midpoints)
             ecsw_info["output_error"] = {"median": np.median(err, axis=0).tolist(), "max": err.max(axis=0).tolist(),
                                          "loads": list(LOADS)}
         del goal_rows
@@ -279,6 +291,18 @@ def train_rom(dataset, tol: float | None = DEFAULT_TOL, size=None, hyper: bool =
     if hyper:
         rom.ecsw_path_ = {c: v for c, v in ckpt.items() if v is not None}  # looser fits, not saved
     return rom
+
+
+def _midpoint_rows(data_all, mat, interference, options, V_loc, r_u, tensors, p1, p2, q, bases):
+    """``rom.goal.state_output_rows`` at the midpoint of two training samples' parameters p1, p2
+    = (kappa, width, speed) in the scaled space (geometric means of kappa and speed, the mean
+    width), at the state q (the mean of their states)."""
+    kappa, width, speed = np.sqrt(p1[0] * p2[0]), 0.5 * (p1[1] + p2[1]), np.sqrt(p1[2] * p2[2])
+    sb = SampledBearing(data_all, mat.replace(kappa=float(kappa)),
+                        BearingGeometry(width=float(width), speed=float(speed), interference=interference),
+                        options, float(width))
+    G = element_contributions(sb, V_loc, "cells", V_loc @ q)
+    return state_output_rows(sb, V_loc, r_u, tensors, q, G, bases)
 
 
 def film_cells(ref) -> np.ndarray:
