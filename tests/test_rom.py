@@ -120,6 +120,11 @@ def test_ecsw_weights_reproduce_training_reduced_residuals(rom, train_ds, few):
             num += (np.linalg.norm(hyper[blk] - exact[blk]) / nb) ** 2
             den += 1.0
     assert rom.meta["ecsw"]["residual"] <= 1e-3
+    # the loads' rows: 4 at each converged state and 4 at its midpoint with its nearest neighbour
+    assert rom.meta["ecsw"]["output_rows"] == 2 * 4 * len(few) and rom.meta["ecsw"]["output_midpoints"]
+    # they share the fit's budget tol ||b_residual||, with ||b_residual||^2 = 2 blocks a state
+    e = rom.meta["ecsw"]
+    assert max(e["output_error"]["max"]) * e["output_weight"] <= e["tolerance"] * np.sqrt(2 * e["states"])
     # the fit also had the perturbed states: on the converged ones alone the error is of the same order
     assert np.sqrt(num) <= 3e-3 * np.sqrt(den)
 
