@@ -130,7 +130,16 @@ def test_ecsw_weights_reproduce_training_reduced_residuals(rom, train_ds, few):
 
 
 def _exact_cells(rom, k, w, om, q):
-    from porosurrogate.rom.reduced import ReducedOperator
+    """The projected cell residual of every cell (weight 1) at q."""
+    from porosurrogate.rom.reduced import element_contributions
+
+    sb, V = _all_cells_operator(rom, k, w, om)
+    return element_contributions(sb, V, "cells", V @ q).sum(axis=0)
+
+
+def _all_cells_operator(rom, k, w, om):
+    """(SampledBearing over every cell, the film zone and the contact band, its local basis) at a
+    parameter point (the extraction is cached on the model)."""
     from porosurrogate.rom.sampled import SampledBearing, extract
 
     cache = rom.__dict__.setdefault("_test_all_cells", {})
@@ -138,23 +147,8 @@ def _exact_cells(rom, k, w, om, q):
         ref = rom.full_model(2e-3, 1.0, 1e-14)
         band = np.flatnonzero(np.isin(ref.ls.facets, ref.film_surface.facets))
         cache["data"] = extract(ref, np.arange(ref.space.n_elements), np.arange(ref.film_surface.n_facets), band)
-    data = cache["data"]
-    sb = SampledBearing(data, rom.material.replace(kappa=k), BearingGeometry(width=w, speed=om,
-                                                                            interference=rom.interference),
-                        rom.options, w)
-    g = sb.space.global_dofs(rom.n_u)
-    op = ReducedOperator(sb, rom.V[g], {"cells": np.ones(data["cell_index"].size)})
-    return op.element_contributions("cells", op.state(q)).sum(axis=0)
-
-
-def _all_cells_operator(rom, k, w, om):
-    """(SampledBearing over every cell, its local basis) at a parameter point."""
-    from porosurrogate.rom.sampled import SampledBearing
-
-    _exact_cells(rom, k, w, om, rom.arrays["train_q"][0])  # fills the cache
-    data = rom.__dict__["_test_all_cells"]["data"]
-    sb = SampledBearing(data, rom.material.replace(kappa=k), BearingGeometry(width=w, speed=om,
-                                                                            interference=rom.interference),
+    sb = SampledBearing(cache["data"], rom.material.replace(kappa=k), BearingGeometry(width=w, speed=om,
+                                                                                     interference=rom.interference),
                         rom.options, w)
     return sb, rom.V[sb.space.global_dofs(rom.n_u)]
 

@@ -39,9 +39,13 @@ def load_gradients(arrays, r_u: int, sampled, V_loc: np.ndarray, surface_rows: n
     by forward differences of step h = ``step`` max(|q|, 1) (relative error ~1e-5 for the stiff
     penalty contact's load, less for the others: the rows weight the fit, a few digits do).
     The backing surface's loads are differenced in one batched evaluation per block; the
-    lubricating surface's one direction at a time, with only the rows ``surface_rows`` of
-    V_loc q (the film and contact DOFs) formed."""
-    Q = reduced_loads(arrays, r_u, sampled, q, V_loc @ q)
+    lubricating surface's one direction at a time.  Only the rows ``surface_rows`` of V_loc q
+    (the film and contact DOFs, all that the lubricating loads read) are formed."""
+    V_rows = V_loc[surface_rows]
+    x = np.zeros(V_loc.shape[0])
+    x0 = V_rows @ q
+    x[surface_rows] = x0
+    Q = reduced_loads(arrays, r_u, sampled, q, x)
     h = step * max(float(np.linalg.norm(q)), 1.0)
     mm = SimpleNamespace(scales=sampled.scales, material=sampled.material)
     grad = np.zeros((q.size, Q.size))
@@ -51,9 +55,6 @@ def load_gradients(arrays, r_u: int, sampled, V_loc: np.ndarray, surface_rows: n
         bu, bp = (pert, qp) if blk.start == 0 else (qu, pert)
         solid, fluid, _ = _surface_loads(arrays, "backing", bu, bp, sampled.stretch, mm, sampled.material.alpha)
         grad[blk, :2] = (np.stack(np.broadcast_arrays(fluid, solid), axis=1) - Q[:2]) / h
-    V_rows = V_loc[surface_rows]
-    x = np.zeros(V_loc.shape[0])
-    x0 = V_rows @ q
     for i in range(q.size):
         x[surface_rows] = x0 + h * V_rows[:, i]
         grad[i, 2:] = (np.array(_lubricated_loads(sampled, x)[:2]) - Q[2:]) / h

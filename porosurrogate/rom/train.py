@@ -167,16 +167,14 @@ def train_rom(dataset, tol: float | None = DEFAULT_TOL, size=None, hyper: bool =
     from ..fom.assembly import assemble_vector
 
     for j, i in enumerate(ok):
-        sb = SampledBearing(data_all, mat.replace(kappa=float(k[i])),
-                            BearingGeometry(width=float(w[i]), speed=float(om[i]), interference=interference),
-                            ref.options, float(w[i]))
+        sb = _sampled_at(data_all, mat, interference, ref.options, k[i], w[i], om[i])
         g = sb.space.global_dofs(n_u)
         Vl = V[g]
         d = np.linalg.norm(zs - zs[j], axis=1)
         d[j] = np.inf
         nn = int(np.argmin(d)) if len(ok) > 1 else j
         states = [Qt[j]] + ([Qt[j] + perturbation * (Qt[nn] - Qt[j])] if j in pert else [])
-        for q in states if hyper else ():
+        for n_state, q in enumerate(states if hyper else ()):
             xl = Vl @ q
             Gi = element_contributions(sb, Vl, "cells", xl)  # (E, r)
             for blk in (slice(0, ru), slice(ru, ru + rp)):
@@ -185,7 +183,7 @@ def train_rom(dataset, tol: float | None = DEFAULT_TOL, size=None, hyper: bool =
                 nb = np.linalg.norm(bb)
                 scale = 1.0 / nb if nb > 0 else 0.0
                 system.add_rows(Gb * scale, bb * scale)
-            if goal and q is states[0]:
+            if goal and n_state == 0:
                 # the loads' rows (rom.goal) at the converged state, from its unreduced tangent
                 a, t, all_bases = state_output_rows(sb, Vl, ru, qoi_tensors, q, Gi, all_bases)
                 system.add_rows(output_weight * a, output_weight * t)
@@ -293,14 +291,18 @@ def train_rom(dataset, tol: float | None = DEFAULT_TOL, size=None, hyper: bool =
     return rom
 
 
+def _sampled_at(data, mat, interference, options, kappa, width, speed) -> SampledBearing:
+    """The ``SampledBearing`` of the extracted elements ``data`` at one parameter point."""
+    geometry = BearingGeometry(width=float(width), speed=float(speed), interference=interference)
+    return SampledBearing(data, mat.replace(kappa=float(kappa)), geometry, options, float(width))
+
+
 def _midpoint_rows(data_all, mat, interference, options, V_loc, r_u, tensors, p1, p2, q, bases):
     """``rom.goal.state_output_rows`` at the midpoint of two training samples' parameters p1, p2
     = (kappa, width, speed) in the scaled space (geometric means of kappa and speed, the mean
     width), at the state q (the mean of their states)."""
-    kappa, width, speed = np.sqrt(p1[0] * p2[0]), 0.5 * (p1[1] + p2[1]), np.sqrt(p1[2] * p2[2])
-    sb = SampledBearing(data_all, mat.replace(kappa=float(kappa)),
-                        BearingGeometry(width=float(width), speed=float(speed), interference=interference),
-                        options, float(width))
+    sb = _sampled_at(data_all, mat, interference, options, np.sqrt(p1[0] * p2[0]), 0.5 * (p1[1] + p2[1]),
+                     np.sqrt(p1[2] * p2[2]))
     G = element_contributions(sb, V_loc, "cells", V_loc @ q)
     return state_output_rows(sb, V_loc, r_u, tensors, q, G, bases)
 
