@@ -205,7 +205,7 @@ def test_vtk_order_of_a_single_tetrahedron():
 DATASETS = os.path.join(os.path.dirname(__file__), "..", "datasets")
 
 
-@pytest.mark.parametrize("name", ["bearing_train.nc", "bearing_test.nc"])
+@pytest.mark.parametrize("name", ["bearing_train.nc", "bearing_test.nc", "bearing_train_fields_ext.nc"])
 def test_shipped_datasets_load(name):
     """The shipped bearing datasets (datasets/README.md) are valid schema-1 files with fields."""
     ds = store.open_dataset(os.path.join(DATASETS, name))
@@ -231,6 +231,23 @@ def test_shipped_datasets_load(name):
         ff, fs = ds[f"fluid_load_{surface}"].values[ok], ds[f"solid_load_{surface}"].values[ok]
         np.testing.assert_allclose(ds[f"fluid_load_fraction_{surface}"].values[ok], ff / (ff + fs), rtol=1e-12)
     assert (ds["min_gap"].values[ok] > 0).all()
+
+
+def test_shipped_fields_extension_continues_the_training_design():
+    """bearing_train_fields_ext.nc is points 128-255 of the training design with fields: the first
+    128 points of bearing_train_ext.nc, whose QoIs its converged samples reproduce, and it joins
+    bearing_train.nc as one 256-point dataset with fields (the two meshes agree to round-off)."""
+    train = store.open_dataset(os.path.join(DATASETS, "bearing_train.nc"))
+    ext = store.open_dataset(os.path.join(DATASETS, "bearing_train_fields_ext.nc"))
+    qoi_only = store.open_dataset(os.path.join(DATASETS, "bearing_train_ext.nc"))
+    assert ext.attrs["design_kind"] == "sobol" and int(ext.attrs["design_skip"]) == 128
+    for name in ("kappa", "width", "speed"):
+        np.testing.assert_array_equal(ext[name].values, qoi_only[name].values[:128])
+    both = (ext["status"].values == 0) & (qoi_only["status"].values[:128] == 0)
+    assert both.sum() >= 120
+    np.testing.assert_allclose(ext["total_load"].values[both], qoi_only["total_load"].values[:128][both], rtol=1e-4)
+    merged = store.concat([train, ext], names=["bearing_train.nc", "bearing_train_fields_ext.nc"])
+    assert merged.sizes["sample"] == 256 and "u" in merged.variables
 
 
 def test_bearing_reference_mesh_matches_the_solver_numbering():
