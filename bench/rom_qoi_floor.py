@@ -32,11 +32,11 @@ def qoi_errors(q: dict, true: dict) -> list:
 
 def projections(rom, fm, x: np.ndarray) -> dict:
     """{inner product: projection of the state x onto rom.V}."""
+    from porosurrogate.rom.basis import band_weights
+
     nu, ru = rom.n_u, rom.r_u
     euclid = rom.V @ (rom.V.T @ x)
-    weight = np.ones(nu)
-    band = np.unique(fm.film_surface.nodes2)
-    weight[(3 * band[:, None] + np.arange(3)).ravel()] = float(rom.meta.get("band_weight", 1.0))
+    weight = band_weights(nu, np.unique(fm.film_surface.nodes2), float(rom.meta.get("band_weight", 1.0)))
     Vu = rom.V[:nu, :ru]
     weighted = euclid.copy()
     weighted[:nu] = Vu @ np.linalg.lstsq(weight[:, None] * Vu, weight * x[:nu], rcond=None)[0]

@@ -21,6 +21,14 @@ def states_from_dataset(ds, indices, length: float, stress: float) -> np.ndarray
     return np.ascontiguousarray(np.hstack([u.reshape(len(indices), -1) / length, p / stress]).T)
 
 
+def band_weights(n_u: int, band_nodes: np.ndarray, band_weight: float) -> np.ndarray:
+    """(n_u,) row weights of the displacement block's POD inner product: ``band_weight`` on the
+    three components of the contact band's nodes ``band_nodes``, 1 elsewhere."""
+    w = np.ones(n_u)
+    w[(3 * np.asarray(band_nodes)[:, None] + np.arange(3)).ravel()] = band_weight
+    return w
+
+
 def truncation_size(s: np.ndarray, tol: float) -> int:
     """Smallest r with sum_{i>=r} s_i^2 <= tol * sum s_i^2 (energy left out at most ``tol``)."""
     e = np.asarray(s, float) ** 2

@@ -23,8 +23,6 @@ at r = 256 on the coarse mesh's 7440 cells) and the differences (~0.2 s).
 
 from __future__ import annotations
 
-from types import SimpleNamespace
-
 import numpy as np
 
 from .qoi import _lubricated_loads, _surface_loads, reduced_loads
@@ -47,13 +45,12 @@ def load_gradients(arrays, r_u: int, sampled, V_loc: np.ndarray, surface_rows: n
     x[surface_rows] = x0
     Q = reduced_loads(arrays, r_u, sampled, q, x)
     h = step * max(float(np.linalg.norm(q)), 1.0)
-    mm = SimpleNamespace(scales=sampled.scales, material=sampled.material)
     grad = np.zeros((q.size, Q.size))
     qu, qp = q[:r_u], q[r_u:]
     for blk, base in ((slice(0, r_u), qu), (slice(r_u, q.size), qp)):
         pert = base + h * np.eye(base.size)
         bu, bp = (pert, qp) if blk.start == 0 else (qu, pert)
-        solid, fluid, _ = _surface_loads(arrays, "backing", bu, bp, sampled.stretch, mm, sampled.material.alpha)
+        solid, fluid, _ = _surface_loads(arrays, "backing", bu, bp, sampled)
         grad[blk, :2] = (np.stack(np.broadcast_arrays(fluid, solid), axis=1) - Q[:2]) / h
     for i in range(q.size):
         x[surface_rows] = x0 + h * V_rows[:, i]

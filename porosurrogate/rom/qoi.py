@@ -62,15 +62,17 @@ def surface_tensors(model, Vu: np.ndarray, Vp: np.ndarray) -> dict:
     return out
 
 
-def _surface_loads(arrays, name, qu, qp, s, moduli_model, alpha):
-    """(solid, fluid, total) integrals over a surface, nondimensional, half width (as fom.qoi).
+def _surface_loads(arrays, name, qu, qp, sampled):
+    """(solid, fluid, total) integrals over a surface, nondimensional, half width (as fom.qoi),
+    of the ``SampledBearing`` ``sampled`` (its width stretch, moduli and Biot coefficient).
     ``qu`` (r_u,) or a batch (B, r_u), ``qp`` likewise: batched arguments give (B,) integrals
     (``rom.goal``'s differences)."""
+    s, alpha = sampled.stretch, sampled.material.alpha
     g = np.tensordot(qu, arrays[f"qoi_{name}_grad"], axes=(-1, 0))  # (.., i, j, F, Q)
     g[..., 2, :, :] /= s
     F = np.eye(3)[:, :, None, None] + g
     F = np.moveaxis(F, (-4, -3), (-2, -1))  # (.., F, Q, i, j)
-    Ps, J, FiT = _effective_piola(moduli_model, F)
+    Ps, J, FiT = _effective_piola(sampled, F)
     N = arrays[f"qoi_{name}_normal"]
     pq = np.tensordot(qp, arrays[f"qoi_{name}_p"], axes=(-1, 0))  # (.., F, Q)
     dx = arrays[f"qoi_{name}_dx"] * s
@@ -99,9 +101,7 @@ LOADS = ("fluid_load_bs", "solid_load_bs", "fluid_load_ls", "solid_load_ls")
 def reduced_loads(arrays, r_u: int, sampled, q: np.ndarray, x_loc: np.ndarray) -> np.ndarray:
     """The four :data:`LOADS` (nondimensional, half width) at the reduced coordinates q, x_loc =
     V_loc q (only its rows on the film and contact facets are read)."""
-    mm = SimpleNamespace(scales=sampled.scales, material=sampled.material)
-    solid_bs, fluid_bs, _ = _surface_loads(arrays, "backing", q[:r_u], q[r_u:], sampled.stretch, mm,
-                                           sampled.material.alpha)
+    solid_bs, fluid_bs, _ = _surface_loads(arrays, "backing", q[:r_u], q[r_u:], sampled)
     fluid_ls, solid_ls, _ = _lubricated_loads(sampled, x_loc)
     return np.array([fluid_bs, solid_bs, fluid_ls, solid_ls])
 
@@ -112,12 +112,9 @@ def reduced_qoi(rom, sampled, q: np.ndarray, x_loc: np.ndarray) -> dict:
     ru = rom.r_u
     qu, qp = q[:ru], q[ru:]
     sc = sampled.scales
-    s = sampled.stretch
     f = 2.0 * sc.force
-    mm = SimpleNamespace(scales=sc, material=sampled.material)
-    alpha = sampled.material.alpha
-    solid_bs, fluid_bs, total_bs = _surface_loads(a, "backing", qu, qp, s, mm, alpha)
-    cuts = sum(_surface_loads(a, k, qu, qp, s, mm, alpha)[2] for k in ("inflow", "outflow"))
+    solid_bs, fluid_bs, total_bs = _surface_loads(a, "backing", qu, qp, sampled)
+    cuts = sum(_surface_loads(a, k, qu, qp, sampled)[2] for k in ("inflow", "outflow"))
     fluid_ls, solid_ls, h = _lubricated_loads(sampled, x_loc)
     wall = fluid_ls + solid_ls
     fbr = abs(wall - (total_bs + cuts)) / max(abs(wall), 1e-300)

@@ -9,7 +9,7 @@ import time
 import numpy as np
 
 from ..params import BearingGeometry, Material, ParameterError
-from .basis import pod, projection_error, states_from_dataset
+from .basis import band_weights, pod, projection_error, states_from_dataset
 from .ecsw import NormalEquations, nnls_gram
 from .goal import state_output_rows
 from .model import (DEFAULT_BAND_WEIGHT, DEFAULT_ECSW_TOL, DEFAULT_EXACT_FILM_CELLS, DEFAULT_OUTPUT_MIDPOINTS,
@@ -123,9 +123,7 @@ def train_rom(dataset, tol: float | None = DEFAULT_TOL, size=None, hyper: bool =
         # weighted POD inner product: the displacement of the contact band's nodes (the film-zone
         # facets of the lubricating surface) counts band_weight^2 times, so the basis resolves the
         # gap there (DESIGN.md section 8: the penalty turns 10-100 nm of gap error into MPa)
-        wu = np.ones(n_u)
-        band_nodes = np.unique(ref.film_surface.nodes2)
-        wu[(3 * band_nodes[:, None] + np.arange(3)).ravel()] = band_weight
+        wu = band_weights(n_u, np.unique(ref.film_surface.nodes2), band_weight)
     Vu, sv_u = pod(X[:n_u] if wu is None else wu[:, None] * X[:n_u], tol, su)
     if wu is not None:
         Vu, _ = np.linalg.qr(Vu / wu[:, None])
