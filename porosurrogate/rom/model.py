@@ -148,9 +148,7 @@ class ReducedModel(ValidationInterface):
         self.bounds = (a["param_lo"], a["param_hi"])
         self.train_scaled = scaled_parameters(a["train_kappa"], a["train_width"], a["train_speed"], self.bounds)
         # local numbering of the sampled sub-problem (width independent): built once
-        probe = SampledBearing(self.sample_data, self.material.replace(kappa=1e-14),
-                               BearingGeometry(width=W_REF, speed=1.0, interference=self.interference),
-                               self.options, W_REF)
+        probe = SampledBearing.at(self.sample_data, self.material, self.interference, self.options, 1e-14, W_REF, 1.0)
         self.local_global = probe.space.global_dofs(self.n_u)  # sorted: nodes then vertices
         self.V_loc = np.ascontiguousarray(self.V[self.local_global])
         self.arrays["Vp_vertices"] = np.ascontiguousarray(self.V[self.n_u:, self.r_u:])
@@ -192,9 +190,7 @@ class ReducedModel(ValidationInterface):
 
     def operator(self, kappa, width, speed):
         """(SampledBearing, ReducedOperator) at one parameter point."""
-        mat = self.material.replace(kappa=float(kappa))
-        geo = BearingGeometry(width=float(width), speed=float(speed), interference=self.interference)
-        sb = SampledBearing(self.sample_data, mat, geo, self.options, float(width))
+        sb = SampledBearing.at(self.sample_data, self.material, self.interference, self.options, kappa, width, speed)
         return sb, self.reduced_operator(sb)
 
     def reduced_operator(self, sb) -> ReducedOperator:

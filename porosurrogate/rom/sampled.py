@@ -33,6 +33,7 @@ from ..fom.film import FilmTerm
 from ..fom.problem import BiotCellTerm
 from ..fom.scaling import Scales
 from ..fom.space import MixedSpace
+from ..params import BearingGeometry
 
 W_REF = 2e-3  # reference width [m]: Z = zeta in units of L = 1 mm
 
@@ -145,6 +146,14 @@ class SampledBearing:
 
     ``cell_weights``, ``film_weights``, ``contact_weights``: per sampled element (0 skips
     an element in the kernels; cells kept for the QoIs or the error indicator only)."""
+
+    @classmethod
+    def at(cls, data: dict, material, interference: float, options, kappa: float, width: float,
+           speed: float) -> "SampledBearing":
+        """The sampled bearing of ``data`` at the parameter point (kappa [m^2], width [m],
+        speed [rad/s]): ``material`` with that permeability, the geometry of that width and speed."""
+        geometry = BearingGeometry(width=float(width), speed=float(speed), interference=float(interference))
+        return cls(data, material.replace(kappa=float(kappa)), geometry, options, float(width))
 
     def __init__(self, data: dict, material, geometry, options, width: float):
         self.material, self.geometry, self.options = material, geometry, options

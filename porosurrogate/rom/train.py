@@ -165,7 +165,7 @@ def train_rom(dataset, tol: float | None = DEFAULT_TOL, size=None, hyper: bool =
     from ..fom.assembly import assemble_vector
 
     for j, i in enumerate(ok):
-        sb = _sampled_at(data_all, mat, interference, ref.options, k[i], w[i], om[i])
+        sb = SampledBearing.at(data_all, mat, interference, ref.options, k[i], w[i], om[i])
         g = sb.space.global_dofs(n_u)
         Vl = V[g]
         d = np.linalg.norm(zs - zs[j], axis=1)
@@ -289,17 +289,11 @@ def train_rom(dataset, tol: float | None = DEFAULT_TOL, size=None, hyper: bool =
     return rom
 
 
-def _sampled_at(data, mat, interference, options, kappa, width, speed) -> SampledBearing:
-    """The ``SampledBearing`` of the extracted elements ``data`` at one parameter point."""
-    geometry = BearingGeometry(width=float(width), speed=float(speed), interference=interference)
-    return SampledBearing(data, mat.replace(kappa=float(kappa)), geometry, options, float(width))
-
-
 def _midpoint_rows(data_all, mat, interference, options, V_loc, r_u, tensors, p1, p2, q, bases):
     """``rom.goal.state_output_rows`` at the midpoint of two training samples' parameters p1, p2
     = (kappa, width, speed) in the scaled space (geometric means of kappa and speed, the mean
     width), at the state q (the mean of their states)."""
-    sb = _sampled_at(data_all, mat, interference, options, np.sqrt(p1[0] * p2[0]), 0.5 * (p1[1] + p2[1]),
+    sb = SampledBearing.at(data_all, mat, interference, options, np.sqrt(p1[0] * p2[0]), 0.5 * (p1[1] + p2[1]),
                      np.sqrt(p1[2] * p2[2]))
     G = element_contributions(sb, V_loc, "cells", V_loc @ q)
     return state_output_rows(sb, V_loc, r_u, tensors, q, G, bases)
